@@ -1,0 +1,27 @@
+"""Device interfaces (one per kind of source) and their implementations."""
+
+from .base import (
+    BiosignalSource,
+    Device,
+    DeviceError,
+    EmgPacket,
+    Frame,
+    FrameSource,
+    ImuPacket,
+    Still,
+    StillSource,
+    VideoClip,
+)
+
+__all__ = [
+    "BiosignalSource",
+    "Device",
+    "DeviceError",
+    "EmgPacket",
+    "Frame",
+    "FrameSource",
+    "ImuPacket",
+    "Still",
+    "StillSource",
+    "VideoClip",
+]

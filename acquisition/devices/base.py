@@ -1,0 +1,179 @@
+"""The contract between the recorder and every device, real or simulated.
+
+Each kind of source has one abstract class. A device is context-managed
+(``with dev: ...`` calls :meth:`Device.connect` / :meth:`Device.close`), reads on its own
+thread (or asyncio task for BLE) into a *bounded* queue, and stamps every item with the
+host's monotonic clock (``time.monotonic_ns()``) at receipt. Where the device numbers its
+output (frame counter, BLE characteristic round-robin, sample counter) the number is kept
+in ``seq`` so the recorder can find gaps. The recorder only ever sees these types, so a
+simulated device and a real driver are interchangeable.
+"""
+
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class DeviceError(RuntimeError):
+    """A device could not be opened or stopped working; the message says which and what to do."""
+
+
+def host_now_ns() -> int:
+    """The one host clock every sample is stamped with."""
+    return time.monotonic_ns()
+
+
+@dataclass
+class Frame:
+    """One camera frame as it came off the device (JPEG bytes, never re-encoded)."""
+
+    data: bytes
+    host_ns: int
+    seq: int | None = None
+    device_ns: int | None = None  # the driver's own timestamp, where it gives one
+    width: int = 0
+    height: int = 0
+    format: str = "jpeg"
+
+
+@dataclass
+class Still(Frame):
+    """A photo whose capture instant is estimated, not observed.
+
+    ``capture_ns`` is the best estimate of when the shutter fired on the host clock and
+    ``capture_uncertainty_ns`` its one-sigma uncertainty; ``trigger_ns``/``ack_ns`` are when
+    the shutter command was sent and acknowledged.
+    """
+
+    capture_ns: int = 0
+    capture_uncertainty_ns: int = 0
+    trigger_ns: int | None = None
+    ack_ns: int | None = None
+    filename: str | None = None
+
+
+@dataclass
+class VideoClip:
+    """A clip recorded by a camera during a trial, stored as an MCAP attachment."""
+
+    data: bytes
+    media_type: str  # e.g. "video/mp4"
+    name: str
+    start_ns: int  # host clock estimate of the first frame
+    duration_s: float | None = None
+
+
+@dataclass
+class EmgPacket:
+    """One MYO EMG notification: 2 consecutive samples x 8 channels, int8.
+
+    ``characteristic`` is 0..3 (the MYO sends EMG round-robin over four
+    characteristics), which is the only sequence information the device gives.
+    """
+
+    samples: np.ndarray  # shape (2, 8), int8
+    host_ns: int
+    characteristic: int
+    seq: int | None = None  # a counter the driver assigns where it can infer one
+
+
+@dataclass
+class ImuPacket:
+    """One MYO IMU notification, already scaled as the MYO protocol says.
+
+    quaternion = raw / 16384 (w, x, y, z), accel = raw / 2048 in g, gyro = raw / 16 in deg/s.
+    """
+
+    quaternion: np.ndarray  # (4,) float
+    accel_g: np.ndarray  # (3,)
+    gyro_dps: np.ndarray  # (3,)
+    host_ns: int
+    seq: int | None = None
+
+
+@dataclass
+class DeviceStats:
+    received: int = 0
+    dropped_queue_full: int = 0
+    gaps: int = 0
+    disconnects: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Device(abc.ABC):
+    """Base class: context-managed connect/close plus a description for MCAP metadata."""
+
+    name: str = "device"
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the device; raise :class:`DeviceError` naming the device and what to try."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop reading and release the device. Safe to call twice."""
+
+    @property
+    @abc.abstractmethod
+    def is_connected(self) -> bool: ...
+
+    def info(self) -> dict[str, str]:
+        """Model, serial, firmware and settings: written as this device's MCAP metadata."""
+        return {"name": self.name, "class": type(self).__name__}
+
+    def stats(self) -> DeviceStats:
+        return DeviceStats()
+
+
+class FrameSource(Device):
+    """A camera streaming JPEG frames (webcam, simulated webcam)."""
+
+    @abc.abstractmethod
+    def read(self, timeout: float | None = None) -> Frame | None:
+        """Next frame from the bounded queue, in order; None on timeout."""
+
+    @abc.abstractmethod
+    def latest(self) -> Frame | None:
+        """The newest frame (for stills and previews), without consuming the queue."""
+
+
+class StillSource(Device):
+    """A camera that takes photos on command and can record clips (GoPro)."""
+
+    @abc.abstractmethod
+    def capture(self) -> Still:
+        """Fire the shutter, wait for the photo and return it with its capture-time estimate."""
+
+    def start_video(self) -> None:  # pragma: no cover - optional capability
+        raise DeviceError(f"{self.name}: this camera cannot record video")
+
+    def stop_video(self) -> VideoClip | None:  # pragma: no cover - optional capability
+        raise DeviceError(f"{self.name}: this camera cannot record video")
+
+
+class BiosignalSource(Device):
+    """An EMG + IMU armband (MYO)."""
+
+    emg_rate_hz: float = 200.0
+    imu_rate_hz: float = 50.0
+
+    @abc.abstractmethod
+    def read_emg(self, timeout: float | None = None) -> EmgPacket | None: ...
+
+    @abc.abstractmethod
+    def read_imu(self, timeout: float | None = None) -> ImuPacket | None: ...
+
+    def vibrate(self, duration: str = "short") -> None:
+        """Buzz the armband: a sync marker the wearer feels and the log records."""
