@@ -141,10 +141,8 @@ def average_overlap(pred, true, depth: int | None = None) -> float | np.ndarray:
         raise ValueError(f"depth {depth} must be between 1 and the number of grasps ({n})")
     pp = positions(p)
     pt = positions(t)
-    # positions of unranked (padded) items of `true` must never count as inside a prefix
-    ranked_true = np.zeros(t.shape, dtype=bool)
-    idx = np.where(t != PAD, t, 0)
-    np.put_along_axis(ranked_true, idx, t != PAD, axis=-1)
+    # unranked (padded) items of `true` must never count as inside a prefix
+    ranked_true = pt < k_true[..., None]
     total = np.zeros(p.shape[:-1])
     for d in range(1, D + 1):
         inter = np.sum((pp < d) & (pt < d) & ranked_true, axis=-1)

@@ -1,0 +1,1 @@
+"""Real device drivers: OpenCV webcam, Open GoPro HTTP, MYO over BLE (bleak)."""
