@@ -13,7 +13,7 @@ import os
 import secrets as _secrets
 from pathlib import Path
 
-from flask import Flask, abort, jsonify, render_template, request, session
+from flask import Flask, abort, g, jsonify, render_template, request, session
 from werkzeug.exceptions import HTTPException
 
 from . import db
@@ -53,6 +53,8 @@ def _check_csrf() -> None:
     if request.method in ("GET", "HEAD", "OPTIONS"):
         return
     if request.path.startswith(API_PREFIX) and "lab" not in session:
+        if g.get("stale_session"):
+            abort(401, description="your sign-in link was replaced; use the new link you were sent")
         abort(401, description="not signed in; open your personal sign-in link first")
     sent = request.headers.get("X-CSRF-Token")
     if sent is None and request.mimetype in ("application/x-www-form-urlencoded", "multipart/form-data"):
@@ -65,9 +67,9 @@ def _check_csrf() -> None:
 def create_app(test_config: dict | None = None) -> Flask:
     """Make the app. ``test_config`` overrides config; useful keys: ``DATABASE`` (SQLite file),
     ``INSTANCE_PATH`` (where secrets live), ``ADMIN_PASSWORD`` (set the admin password),
-    ``BASE_URL`` (used in printed links)."""
+    ``SQLITE_SYNCHRONOUS`` (``FULL``/``NORMAL``). ``<instance>/config.py`` is read first if present."""
     cfg = dict(test_config or {})
-    instance_path = cfg.pop("INSTANCE_PATH", None) or os.environ.get("GRASPKIT_LABEL_INSTANCE")
+    instance_path = cfg.pop("INSTANCE_PATH", None)
     app = Flask(
         __name__,
         instance_path=str(Path(instance_path).resolve()) if instance_path else None,
@@ -81,15 +83,15 @@ def create_app(test_config: dict | None = None) -> Flask:
         PERMANENT_SESSION_LIFETIME=60 * 60 * 24 * 60,
         JSON_SORT_KEYS=False,
     )
-    if test_config is None:
-        app.config.from_pyfile("config.py", silent=True)
+    app.config.from_pyfile("config.py", silent=True)  # e.g. SESSION_COOKIE_SECURE = True
     app.config.update(cfg)
     app.config["DATABASE"] = str(app.config["DATABASE"])
 
     from .instance_secrets import load_or_create
 
     secrets_data, new_password = load_or_create(app.instance_path, app.config.pop("ADMIN_PASSWORD", None))
-    app.config.setdefault("SECRET_KEY", secrets_data["secret_key"])
+    if not app.config.get("SECRET_KEY"):
+        app.config["SECRET_KEY"] = secrets_data["secret_key"]
     app.config["ADMIN_PASSWORD_HASH"] = secrets_data["admin_password_hash"]
     app.config["NEW_ADMIN_PASSWORD"] = new_password  # shown once by the CLI, never stored plain
 

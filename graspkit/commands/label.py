@@ -42,6 +42,8 @@ def register(subparsers) -> None:
     sp.add_argument("--port", type=int, default=8000)
     sp.add_argument("--threads", type=int, default=8)
     sp.add_argument("--admin-password", help="set a new admin page password before serving")
+    sp.add_argument("--synchronous", choices=["FULL", "NORMAL"], default="FULL", type=str.upper,
+                    help="SQLite sync per commit: FULL survives power loss, NORMAL only a crash (faster)")
     sp.add_argument("--demo", nargs="?", const=DEMO_OUT, default=None, metavar="DEMO_OUT",
                     help=f"serve the demo's database (<DEMO_OUT>/labels.sqlite, default {DEMO_OUT}/)")
     sp.set_defaults(func=_serve)
@@ -94,9 +96,8 @@ def _add_labeller(args) -> int:
 
 
 def _serve(args) -> int:
-    from labelling_app import create_app
     from labelling_app.server import serve
-    from labelling_app.study import add_labeller_info
+    from labelling_app.study import add_labeller_info, make_app
 
     if args.demo is not None:
         args.db = Path(args.demo) / "labels.sqlite"
@@ -106,19 +107,21 @@ def _serve(args) -> int:
         raise ValueError("give --db PATH (the study database) or --demo")
     if not args.db.exists():
         raise FileNotFoundError(f"{args.db} does not exist; run `graspkit label init --db {args.db}` first")
-    cfg = {"DATABASE": str(args.db), "INSTANCE_PATH": str(_instance(args))}
+    cfg = {"SQLITE_SYNCHRONOUS": args.synchronous}
     if args.admin_password:
         cfg["ADMIN_PASSWORD"] = args.admin_password
-    app = create_app(cfg)
-    shown_host = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
+    app = make_app(args.db, _instance(args), **cfg)
     if app.config.get("NEW_ADMIN_PASSWORD"):
         print(f"admin password (shown once): {app.config['NEW_ADMIN_PASSWORD']}")
     elif not args.admin_password:
-        print("admin page: /admin/ (password from `label init`; replace it with --admin-password)")
-    if args.demo is not None:
-        info = add_labeller_info(args.db, "Demo Visitor", f"http://{shown_host}:{args.port}")
-        print(f"try it as a labeller: {info['url']}")
-    serve(app, host=args.host, port=args.port, threads=args.threads)
+        print("admin page password: the one `label init` printed (replace it with --admin-password)")
+
+    def ready(base_url: str) -> None:
+        if args.demo is not None:
+            info = add_labeller_info(args.db, "Demo Visitor", base_url)
+            print(f"try it as a labeller: {info['url']}", flush=True)
+
+    serve(app, host=args.host, port=args.port, threads=args.threads, on_ready=ready)
     return 0
 
 

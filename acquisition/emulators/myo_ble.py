@@ -1,0 +1,381 @@
+"""A fake MYO armband at the BLE client-library boundary (the part of ``bleak`` we use).
+
+:class:`FakeMyoPeripheral` is the armband: its GATT table (the MYO services and
+characteristics from ``myohw.h`` plus the standard battery service), the commands written to
+it, and a signal generator that notifies protocol-correct bytes once its mode says so: raw EMG
+as 16-byte packets (2 samples x 8 int8) round-robin over the four EMG characteristics at 100
+notifications/s (200 Hz samples), IMU as 20-byte packets at 50 Hz. Loss and burst patterns
+drop notifications the way a congested BLE link does, and :meth:`disconnect_now` drops the link.
+
+:meth:`FakeMyoPeripheral.client` is a drop-in for ``bleak.BleakClient`` (pass it as the
+driver's ``client_factory``); :class:`FakeScanner` stands in for ``bleak.BleakScanner`` and
+returns real ``BLEDevice``/``AdvertisementData`` objects.
+
+EMG packet ``n`` carries samples ``2n`` and ``2n+1``; sample ``i`` of channel ``c`` is
+:func:`emg_value` ``(i, c)``, so a test can check every byte the driver hands on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import random
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+from acquisition.drivers import myo_protocol as mp
+
+
+def emg_value(i: int, c: int) -> int:
+    """Deterministic int8 test signal: sample ``i`` of channel ``c``."""
+    return int(round(100 * math.sin(0.05 * i * (c + 1) + c)))
+
+
+def emg_packet(n: int) -> bytes:
+    import numpy as np
+
+    samples = np.array([[emg_value(2 * n + s, c) for c in range(8)] for s in range(2)])
+    return mp.encode_emg(samples)
+
+
+def imu_packet(n: int) -> bytes:
+    a = 0.01 * n
+    q = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))  # slow rotation about z
+    return mp.encode_imu(q, (0.0, 0.0, 1.0), (0.0, 0.0, 28.6))
+
+
+@dataclass
+class LinkPattern:
+    """Which notifications the radio link loses.
+
+    ``drop_emg``/``drop_imu``: explicit packet numbers to lose. ``loss_prob``: independent
+    loss of each notification. ``burst_every``/``burst_len``: every ``burst_every`` EMG packets,
+    lose ``burst_len`` in a row (interference). ``seed`` makes the random part repeatable.
+    """
+
+    drop_emg: set[int] = field(default_factory=set)
+    drop_imu: set[int] = field(default_factory=set)
+    loss_prob: float = 0.0
+    burst_every: int = 0
+    burst_len: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self._rng = random.Random(self.seed)
+
+    def lose_emg(self, n: int) -> bool:
+        if n in self.drop_emg:
+            return True
+        if self.burst_every and self.burst_len and n % self.burst_every >= self.burst_every - self.burst_len:
+            return True
+        return self.loss_prob > 0 and self._rng.random() < self.loss_prob
+
+    def lose_imu(self, n: int) -> bool:
+        return n in self.drop_imu or (self.loss_prob > 0 and self._rng.random() < self.loss_prob)
+
+
+class VirtualClock:
+    """A settable host clock for :meth:`FakeMyoPeripheral.replay` (call it for the time)."""
+
+    def __init__(self, now_ns: int = 1_000_000_000):
+        self.now_ns = now_ns
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+
+@dataclass
+class FakeCharacteristic:
+    uuid: str
+    properties: list[str]
+    handle: int
+    description: str = ""
+
+
+@dataclass
+class FakeService:
+    uuid: str
+    characteristics: list[FakeCharacteristic]
+
+
+class FakeServices:
+    """The subset of ``BleakGATTServiceCollection`` a driver reads."""
+
+    def __init__(self, services: list[FakeService]):
+        self._services = services
+
+    def __iter__(self):
+        return iter(self._services)
+
+    @property
+    def services(self) -> dict[int, FakeService]:
+        return dict(enumerate(self._services))
+
+    def get_characteristic(self, uuid: str) -> FakeCharacteristic | None:
+        for s in self._services:
+            for c in s.characteristics:
+                if c.uuid == str(uuid).lower():
+                    return c
+        return None
+
+
+def _gatt() -> FakeServices:
+    h = iter(range(0x10, 0x100, 3))
+    ch = lambda u, *p: FakeCharacteristic(u, list(p), next(h))  # noqa: E731
+    return FakeServices([
+        FakeService(mp.CONTROL_SERVICE, [ch(mp.MYO_INFO_CHAR, "read"),
+                                         ch(mp.FIRMWARE_VERSION_CHAR, "read"),
+                                         ch(mp.COMMAND_CHAR, "write")]),
+        FakeService(mp.IMU_SERVICE, [ch(mp.IMU_DATA_CHAR, "notify"),
+                                     ch(mp.MOTION_EVENT_CHAR, "indicate")]),
+        FakeService(mp.CLASSIFIER_SERVICE, [ch(mp.CLASSIFIER_EVENT_CHAR, "indicate")]),
+        FakeService(mp.EMG_SERVICE, [ch(u, "notify") for u in mp.EMG_DATA_CHARS]),
+        FakeService(mp.BATTERY_SERVICE, [ch(mp.BATTERY_LEVEL_CHAR, "read", "notify")]),
+    ])
+
+
+class FakeMyoPeripheral:
+    """One armband. It outlives client objects, as a real one outlives connections."""
+
+    def __init__(self, address: str = "C8:2F:84:E5:88:1B", name: str = "Myo",
+                 link: LinkPattern | None = None, battery: int = 87,
+                 firmware: mp.FirmwareVersion = mp.FirmwareVersion(1, 5, 1970, 2),
+                 serial: bytes = bytes.fromhex("1b88e5842fc8"), speed: float = 1.0):
+        self.address = address
+        self.name = name
+        self.link = link or LinkPattern()
+        self.battery = battery
+        self.firmware = firmware
+        self.info = mp.MyoInfo(serial, 0x0001, 0, 0, 0, 0, 1)
+        self.speed = speed  # >1 streams faster than real time; 0: only scripted replay()
+        self.available = True  # False: connect() fails, as with an armband out of range
+        self.commands: list[bytes] = []  # every write to the command characteristic
+        self.emg_mode = mp.EmgMode.NONE
+        self.imu_mode = mp.ImuMode.NONE
+        self.sleep_mode = mp.SleepMode.NORMAL
+        self.vibrations: list[int] = []
+        self.connections = 0
+        self.emg_sent = 0  # packet numbers, continuing across reconnects (device time)
+        self.imu_sent = 0
+        self.emg_lost: list[int] = []
+        self.services = _gatt()
+        self._client: FakeBleakClient | None = None
+        self.disconnect_after_emg: int | None = None  # drop the link after this many packets
+        self._dropped_at: float | None = None
+
+    # bleak.BleakClient(address_or_ble_device, disconnected_callback=None, ..., timeout=...)
+    def client(self, address_or_ble_device, disconnected_callback=None, **kwargs) -> FakeBleakClient:
+        addr = getattr(address_or_ble_device, "address", address_or_ble_device)
+        return FakeBleakClient(self, str(addr), disconnected_callback)
+
+    def replay(self, loop: asyncio.AbstractEventLoop, script: list[tuple[int, int]], clock: VirtualClock,
+               timeout: float = 5.0) -> None:
+        """Deliver EMG packets ``(arrival_ns, packet_number)`` at scripted host times.
+
+        The connected client's callbacks are called in order, with ``clock`` set to each arrival
+        time first, so a driver built with ``clock=clock`` sees exactly these receipt times (loss,
+        bursts and stalls without depending on the test machine's scheduling). Packets left out
+        of the script are lost. Streaming must be paused (``speed=0`` when constructed).
+        """
+        client = self._client
+        if client is None:
+            raise RuntimeError("no client is connected")
+
+        async def run():
+            for t, n in script:
+                clock.now_ns = t
+                uuid = mp.EMG_DATA_CHARS[n % 4]
+                cb = client._callbacks.get(uuid)
+                if cb is not None:
+                    cb(self.services.get_characteristic(uuid), bytearray(emg_packet(n)))
+
+        asyncio.run_coroutine_threadsafe(run(), loop).result(timeout)
+
+    def scanner(self) -> FakeScanner:
+        return FakeScanner([self])
+
+    def disconnect_now(self) -> None:
+        """The link drops (armband out of range, battery pulled). Callable from any thread."""
+        c = self._client
+        if c is not None and c._loop is not None:
+            c._loop.call_soon_threadsafe(c._drop)
+
+    def handle_command(self, data: bytes) -> None:
+        cmd, payload = mp.parse_command(bytes(data))
+        self.commands.append(bytes(data))
+        if cmd == mp.Command.SET_MODE:
+            self.emg_mode, self.imu_mode = mp.EmgMode(payload[0]), mp.ImuMode(payload[1])
+        elif cmd == mp.Command.SET_SLEEP_MODE:
+            self.sleep_mode = mp.SleepMode(payload[0])
+        elif cmd == mp.Command.VIBRATE:
+            self.vibrations.append(payload[0])
+
+    def read(self, uuid: str) -> bytes:
+        u = str(uuid).lower()
+        if u == mp.FIRMWARE_VERSION_CHAR:
+            return mp.encode_firmware_version(self.firmware)
+        if u == mp.MYO_INFO_CHAR:
+            return mp.encode_myo_info(self.info)
+        if u == mp.BATTERY_LEVEL_CHAR:
+            return bytes([self.battery])
+        raise _bleak_error(f"characteristic {uuid} is not readable")
+
+
+class FakeBleakClient:
+    """Implements connect, disconnect, is_connected, services, read_gatt_char,
+    write_gatt_char, start_notify and stop_notify like ``bleak.BleakClient``."""
+
+    def __init__(self, dev: FakeMyoPeripheral, address: str, disconnected_callback=None):
+        self._dev = dev
+        self.address = address
+        self._disconnected_callback = disconnected_callback
+        self._connected = False
+        self._callbacks: dict[str, Callable] = {}
+        self._task: asyncio.Task | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    @property
+    def services(self) -> FakeServices:
+        if not self._connected:
+            raise _bleak_error("Service Discovery has not been performed yet")
+        return self._dev.services
+
+    async def connect(self, **kwargs) -> bool:
+        await asyncio.sleep(0.005)
+        if not self._dev.available or self.address.upper() != self._dev.address.upper():
+            raise _bleak_error(f"Device with address {self.address} was not found.")
+        self._connected = True
+        self._loop = asyncio.get_running_loop()
+        dev = self._dev
+        if dev._dropped_at is not None:  # packets the armband made while nobody listened
+            missed = int((asyncio.get_running_loop().time() - dev._dropped_at) / (0.01 / max(dev.speed, 1e-9)))
+            dev.emg_sent += missed
+            dev.imu_sent += missed // 2
+            dev._dropped_at = None
+        dev._client = self
+        dev.connections += 1
+        self._task = asyncio.get_running_loop().create_task(self._stream())
+        return True
+
+    async def disconnect(self) -> bool:
+        self._stop()
+        return True
+
+    async def __aenter__(self):
+        await self.connect()
+        return self
+
+    async def __aexit__(self, *exc):
+        await self.disconnect()
+
+    def _stop(self) -> None:
+        self._connected = False
+        self._callbacks.clear()
+        if self._task is not None:
+            self._task.cancel()
+            self._task = None
+        if self._dev._client is self:
+            self._dev._client = None
+
+    def _drop(self) -> None:
+        was = self._connected
+        self._stop()
+        # a real armband forgets its streaming mode when the link drops, and keeps sampling
+        self._dev.emg_mode, self._dev.imu_mode = mp.EmgMode.NONE, mp.ImuMode.NONE
+        self._dev._dropped_at = self._loop.time() if self._loop else None
+        if was and self._disconnected_callback is not None:
+            self._disconnected_callback(self)
+
+    def _need(self) -> None:
+        if not self._connected:
+            raise _bleak_error("Not connected")
+
+    async def read_gatt_char(self, char_specifier, **kwargs) -> bytearray:
+        self._need()
+        await asyncio.sleep(0.001)
+        return bytearray(self._dev.read(getattr(char_specifier, "uuid", char_specifier)))
+
+    async def write_gatt_char(self, char_specifier, data, response=None) -> None:
+        self._need()
+        uuid = str(getattr(char_specifier, "uuid", char_specifier)).lower()
+        if uuid != mp.COMMAND_CHAR:
+            raise _bleak_error(f"characteristic {uuid} is not writable")
+        self._dev.handle_command(bytes(data))
+
+    async def start_notify(self, char_specifier, callback, **kwargs) -> None:
+        self._need()
+        uuid = str(getattr(char_specifier, "uuid", char_specifier)).lower()
+        if self._dev.services.get_characteristic(uuid) is None:
+            raise _bleak_error(f"Characteristic {uuid} was not found!")
+        self._callbacks[uuid] = callback
+
+    async def stop_notify(self, char_specifier) -> None:
+        self._need()
+        self._callbacks.pop(str(getattr(char_specifier, "uuid", char_specifier)).lower(), None)
+
+    async def _stream(self) -> None:
+        """10 ms ticks: one EMG notification each, one IMU notification every other tick."""
+        dev = self._dev
+        if dev.speed <= 0:
+            return  # scripted delivery only (replay)
+        period = 0.01 / dev.speed
+        loop = asyncio.get_running_loop()
+        t_next = loop.time()
+        tick = 0
+        chars = {u: dev.services.get_characteristic(u) for u in (*mp.EMG_DATA_CHARS, mp.IMU_DATA_CHAR)}
+        while self._connected:
+            t_next += period
+            await asyncio.sleep(max(0.0, t_next - loop.time()))
+            if not self._connected:
+                return
+            if dev.emg_mode in (mp.EmgMode.SEND_EMG, mp.EmgMode.SEND_EMG_RAW):
+                n = dev.emg_sent
+                dev.emg_sent += 1
+                uuid = mp.EMG_DATA_CHARS[n % 4]
+                if dev.link.lose_emg(n):
+                    dev.emg_lost.append(n)
+                elif uuid in self._callbacks:
+                    self._callbacks[uuid](chars[uuid], bytearray(emg_packet(n)))
+                if dev.disconnect_after_emg is not None and dev.emg_sent >= dev.disconnect_after_emg:
+                    dev.disconnect_after_emg = None
+                    self._drop()
+                    return
+            if tick % 2 == 1 and dev.imu_mode != mp.ImuMode.NONE:
+                n = dev.imu_sent
+                dev.imu_sent += 1
+                if not dev.link.lose_imu(n) and mp.IMU_DATA_CHAR in self._callbacks:
+                    self._callbacks[mp.IMU_DATA_CHAR](chars[mp.IMU_DATA_CHAR], bytearray(imu_packet(n)))
+            tick += 1
+
+
+class FakeScanner:
+    """``BleakScanner.discover(timeout, return_adv=True)`` over fake armbands."""
+
+    def __init__(self, devices: Iterable[FakeMyoPeripheral]):
+        self._devices = list(devices)
+
+    async def discover(self, timeout: float = 5.0, *, return_adv: bool = False, **kwargs):
+        from bleak.backends.device import BLEDevice
+        from bleak.backends.scanner import AdvertisementData
+
+        await asyncio.sleep(min(timeout, 0.01))
+        out = {}
+        for d in self._devices:
+            if not d.available:
+                continue
+            dev = BLEDevice(d.address, d.name, None)
+            adv = AdvertisementData(d.name, {}, {}, [mp.CONTROL_SERVICE], None, -60, ())
+            out[d.address] = (dev, adv)
+        return out if return_adv else [v[0] for v in out.values()]
+
+
+def _bleak_error(msg: str) -> Exception:
+    try:
+        from bleak.exc import BleakError
+    except ImportError:  # pragma: no cover - bleak is in the devices extra
+        return RuntimeError(msg)
+    return BleakError(msg)

@@ -1,0 +1,213 @@
+"""Load test of the labelling app: simulated labellers against the real waitress server.
+
+Each simulated labeller signs in with its link and loops: fetch the next task, fetch its
+photo, submit a ranking (some submissions are retried, some double-clicked from two
+connections at once). Afterwards every acknowledged ranking is looked up in SQLite: lost
+(acknowledged but not stored, or stored differently) and duplicated (a second live ranking
+for one task) must both be 0. Goal: p95 latency < 50 ms at 50 labellers.
+
+Three phases on the same server: one labeller alone (the baseline of the ratio column),
+50 labellers pausing about ``--think`` seconds per photo (still far faster than people),
+and 50 labellers with no pause at all (saturation: latency is then queueing time).
+
+    .venv/bin/python bench/label_load.py --seconds 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from labelling_app import add_labeller, create_app  # noqa: E402
+from labelling_app.client import LabellerClient  # noqa: E402
+from labelling_app.db import connect  # noqa: E402
+from labelling_app.importer import import_images  # noqa: E402
+from labelling_app.server import serve_in_thread  # noqa: E402
+from labelling_app.study import init_study  # noqa: E402
+
+
+def make_study(tmp: Path, n_photos: int) -> Path:
+    photos = tmp / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(n_photos):
+        img = np.full((240, 320, 3), rng.integers(0, 255, 3), np.uint8)
+        cv2.circle(img, (160, 120), 60, [int(v) for v in rng.integers(0, 255, 3)], -1)
+        (photos / f"S1--obj{i:03d}--h000_v000--t000--eye.jpg").write_bytes(cv2.imencode(".jpg", img)[1].tobytes())
+    db = tmp / "labels.sqlite"
+    init_study(db, instance_path=tmp / "instance", admin_password="bench-password")
+    import_images(db, photos)
+    return db
+
+
+class Stats:
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.lat: dict[str, list[float]] = defaultdict(list)
+        self.errors: list[str] = []
+        self.acked: dict[int, list[int]] = {}  # ranking_id -> ranking acknowledged
+        self.first_acks: dict[str, int] = defaultdict(int)  # task_key -> non-duplicate receipts
+
+    def timed(self, kind: str, fn, *args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kw)
+        except Exception as exc:
+            with self.lock:
+                self.errors.append(f"{kind}: {exc}")
+            return None
+        finally:
+            with self.lock:
+                self.lat[kind].append(time.perf_counter() - t0)
+
+    def ack(self, task_key: str, receipt: dict | None) -> None:
+        if receipt is None:
+            return
+        with self.lock:
+            self.acked[receipt["ranking_id"]] = receipt["ranking"]
+            if not receipt["duplicate"]:
+                self.first_acks[task_key] += 1
+
+
+def labeller_loop(client: LabellerClient, twin: LabellerClient, stats: Stats, deadline: float, seed: int,
+                  think: float) -> None:
+    rng = random.Random(seed)
+    while time.monotonic() < deadline:
+        if think:
+            time.sleep(rng.uniform(0.5, 1.5) * think)  # looking at the photo
+        task = stats.timed("next", client.next_task)
+        if task is None:
+            if not stats.errors or "next" not in stats.errors[-1]:
+                return  # finished the queue
+            continue
+        stats.timed("image", client.image, task)
+        ranking = rng.sample(task["order"], len(task["order"]))
+        roll = rng.random()
+        if roll < 0.05:  # double click: the same submission from two connections at once
+            def send(c: LabellerClient, t=task, rk=ranking) -> None:
+                stats.ack(t["task_key"], stats.timed("submit", c.submit, t, rk))
+
+            ths = [threading.Thread(target=send, args=(c,)) for c in (client, twin)]
+            for th in ths:
+                th.start()
+            for th in ths:
+                th.join()
+        else:
+            stats.ack(task["task_key"], stats.timed("submit", client.submit, task, ranking))
+            if roll < 0.25:  # a retry after a "lost" response: must not store a second ranking
+                stats.ack(task["task_key"], stats.timed("submit", client.submit, task, ranking))
+
+
+def run_phase(base: str, db: Path, n_labellers: int, seconds: float, tag: str, think: float = 0.0) -> dict:
+    stats = Stats()
+    clients = []
+    for i in range(n_labellers):
+        c = LabellerClient.sign_in(add_labeller(db, f"{tag} {i:02d}", base))
+        twin = LabellerClient(base)
+        twin.http.cookies.update(c.http.cookies)
+        twin.csrf_token = c.csrf_token
+        clients.append((c, twin))
+    t0 = time.monotonic()
+    deadline = t0 + seconds
+    threads = [threading.Thread(target=labeller_loop, args=(c, t, stats, deadline, i, think)) for i, (c, t) in enumerate(clients)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    wall = time.monotonic() - t0
+    return {"stats": stats, "wall": wall, "labellers": n_labellers}
+
+
+def check_integrity(db: Path, stats: Stats) -> tuple[int, int]:
+    import json
+
+    conn = connect(db)
+    stored = {r[0]: json.loads(r[1]) for r in conn.execute("SELECT id, ranking FROM rankings WHERE undone_at IS NULL")}
+    lost = sum(1 for rid, rk in stats.acked.items() if stored.get(rid) != rk)
+    dup_db = conn.execute(
+        "SELECT coalesce(sum(c - 1), 0) FROM (SELECT count(*) AS c FROM rankings r JOIN tasks t ON t.id=r.task_pk"
+        " WHERE r.undone_at IS NULL GROUP BY t.labeller_pk, t.image_pk, t.is_repeat)").fetchone()[0]
+    dup_ack = sum(n - 1 for n in stats.first_acks.values() if n > 1)
+    conn.close()
+    return lost, int(dup_db) + dup_ack
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.array(values) * 1000, q)) if values else float("nan")
+
+
+def main(argv=None) -> int:
+    import logging
+
+    logging.getLogger("waitress.queue").setLevel(logging.ERROR)  # "queue depth" is expected here
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="duration of the 50-labeller phase (max 60)")
+    ap.add_argument("--baseline-seconds", type=float, default=None, help="duration of the 1-labeller phase")
+    ap.add_argument("--labellers", type=int, default=50)
+    ap.add_argument("--photos", type=int, default=413)
+    ap.add_argument("--threads", type=int, default=8, help="waitress worker threads")
+    ap.add_argument("--think", type=float, default=1.0,
+                    help="mean seconds a labeller looks before each task (people take 5-20 s)")
+    ap.add_argument("--synchronous", choices=["FULL", "NORMAL"], default="FULL",
+                    help="SQLite synchronous mode (FULL: each commit synced to disk)")
+    args = ap.parse_args(argv)
+    seconds = min(args.seconds, 60.0)
+    base_s = args.baseline_seconds or max(2.0, seconds / 4)
+    with tempfile.TemporaryDirectory() as tmp:
+        db = make_study(Path(tmp), args.photos)
+        app = create_app({"DATABASE": str(db), "INSTANCE_PATH": str(Path(tmp) / "instance"),
+                          "SQLITE_SYNCHRONOUS": args.synchronous})
+        base, stop = serve_in_thread(app, threads=args.threads)
+        try:
+            n = args.labellers
+            phases = [("1, no pause", run_phase(base, db, 1, base_s, "base")),
+                      (f"{n}, {args.think:g} s pause", run_phase(base, db, n, seconds, "load", args.think)),
+                      (f"{n}, no pause", run_phase(base, db, n, base_s, "flood"))]
+        finally:
+            stop()
+        lost, dup = check_integrity(db, _merge(p for _, p in phases))
+    print(f"\nlabelling app load test: waitress threads={args.threads}, {args.photos} photos, "
+          f"{seconds:g} s load phase ({base_s:g} s others), SQLite WAL synchronous={args.synchronous}\n")
+    head = f"{'labellers':<18}{'req':>7}{'req/s':>8}{'p50 ms':>8}{'p95 ms':>8}{'p99 ms':>8}{'submit p95':>11}{'errors':>7}{'p95 x base':>11}"
+    print(head)
+    print("-" * len(head))
+    base_p95 = None
+    for name, p in phases:
+        st = p["stats"]
+        allv = [v for vs in st.lat.values() for v in vs]
+        p95 = pct(allv, 95)
+        base_p95 = base_p95 or p95
+        print(f"{name:<18}{len(allv):>7}{len(allv) / p['wall']:>8.0f}{pct(allv, 50):>8.1f}{p95:>8.1f}"
+              f"{pct(allv, 99):>8.1f}{pct(st.lat['submit'], 95):>11.1f}{len(st.errors):>7}{p95 / base_p95:>11.2f}")
+    acked = sum(len(p["stats"].acked) for _, p in phases)
+    print(f"\nacknowledged rankings: {acked}; lost: {lost} (goal 0); duplicated: {dup} (goal 0); "
+          f"p95 goal < 50 ms")
+    errs = [e for _, p in phases for e in p["stats"].errors][:5]
+    for e in errs:
+        print("  error:", e)
+    return 0 if lost == 0 and dup == 0 else 1
+
+
+def _merge(phases) -> Stats:
+    out = Stats()
+    for p in phases:
+        out.acked.update(p["stats"].acked)
+        for k, v in p["stats"].first_acks.items():
+            out.first_acks[k] += v
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

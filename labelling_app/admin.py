@@ -1,0 +1,84 @@
+"""The admin page, behind its own password (made on first run, see ``label init``)."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+from flask import Blueprint, current_app, redirect, render_template, request, session, url_for
+
+from . import analytics, store
+from .db import get_db
+from .instance_secrets import check_admin_password
+
+bp = Blueprint("admin", __name__, url_prefix="/admin")
+
+
+def admin_required(view):
+    @functools.wraps(view)
+    def wrapped(**kwargs):
+        if not session.get("admin"):
+            return redirect(url_for("admin.login"))
+        return view(**kwargs)
+
+    return wrapped
+
+
+@bp.route("/login", methods=["GET", "POST"])
+def login():
+    error = None
+    if request.method == "POST":
+        if check_admin_password(current_app.config["ADMIN_PASSWORD_HASH"], request.form.get("password", "")):
+            session["admin"] = True
+            return redirect(url_for("admin.dashboard"))
+        error = "Wrong password. It was printed by `graspkit label init`; set a new one with --admin-password."
+    return render_template("admin_login.html", error=error), (401 if error else 200)
+
+
+@bp.post("/logout")
+def logout():
+    session.pop("admin", None)
+    return redirect(url_for("admin.login"))
+
+
+def _fmt(x: float, digits: int = 2) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+@bp.route("/")
+@admin_required
+def dashboard():
+    conn = get_db()
+    tax = store.get_taxonomy(conn)
+    settings = store.get_settings(conn)
+    rows = store.ranking_rows(conn)
+    queues = store.queue_sizes(conn)
+    images = analytics.image_agreement(rows, tax.n)
+    ws = [i["w"] for i in images if not math.isnan(i["w"])]
+    sus = analytics.suspicious(rows, settings.fast_s)
+    n_images = store.image_count(conn)
+    return render_template(
+        "admin.html",
+        taxonomy=tax,
+        settings=settings,
+        n_images=n_images,
+        n_rankings=len(rows),
+        mean_w=sum(ws) / len(ws) if ws else math.nan,
+        labellers=analytics.labeller_summary(rows, queues, settings.fast_s),
+        images=images,
+        ranked_by=_ranked_by(conn, images),
+        suspicious=sus[:200],
+        n_suspicious=len(sus),
+        bias=analytics.position_bias(rows, tax.n),
+        n_labellers=len(queues),
+        fmt=_fmt,
+    )
+
+
+def _ranked_by(conn, images) -> list[dict]:
+    """Every photo, including ones nobody has ranked yet (they show as 0)."""
+    seen = {i["image_id"]: i for i in images}
+    out = []
+    for (iid,) in conn.execute("SELECT image_id FROM images ORDER BY image_id"):
+        out.append(seen.get(iid, {"image_id": iid, "m": 0, "w": math.nan, "consensus": [], "unsure": 0}))
+    return out

@@ -1,0 +1,81 @@
+"""Admin-side library calls behind ``graspkit label`` (and the demo): create a study,
+add labellers, and where each study keeps its secrets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dataset.taxonomy import Taxonomy
+
+from . import store
+from .db import connect
+from .instance_secrets import load_or_create
+
+DEFAULT_BASE_URL = "http://127.0.0.1:8000"
+
+
+def default_instance_path(db_path: str | Path) -> Path:
+    """Secrets live beside the database, e.g. ``labels.sqlite`` -> ``labels-instance/``."""
+    db_path = Path(db_path).resolve()
+    return db_path.parent / f"{db_path.stem}-instance"
+
+
+def init_study(
+    db_path: str | Path,
+    taxonomy: Taxonomy | None = None,
+    settings: store.StudySettings | None = None,
+    instance_path: str | Path | None = None,
+    admin_password: str | None = None,
+) -> tuple[Taxonomy, str | None]:
+    """Create (or reopen) a study database and its secrets; safe to run again.
+
+    Returns ``(taxonomy, new_admin_password)``; the password is only returned when it was
+    generated now (first run), because only its hash is kept.
+    """
+    db_path = Path(db_path)
+    db_path.parent.mkdir(parents=True, exist_ok=True)
+    conn = connect(db_path)
+    try:
+        tax = store.init_store(conn, taxonomy, settings)
+    finally:
+        conn.close()
+    _, new_pw = load_or_create(instance_path or default_instance_path(db_path), admin_password)
+    return tax, new_pw
+
+
+def _open_study(db_path: str | Path):
+    db_path = Path(db_path)
+    if not db_path.exists():
+        raise FileNotFoundError(f"{db_path} does not exist; run `graspkit label init --db {db_path}` first")
+    conn = connect(db_path)
+    store.get_taxonomy(conn)
+    return conn
+
+
+def add_labeller(db_path: str | Path, name: str, base_url: str = DEFAULT_BASE_URL) -> str:
+    """Add a labeller (or replace a lost link) and return their personal sign-in URL."""
+    conn = _open_study(db_path)
+    try:
+        _lab, token, _created = store.create_labeller(conn, name)
+    finally:
+        conn.close()
+    return f"{base_url.rstrip('/')}/s/{token}"
+
+
+def add_labeller_info(db_path: str | Path, name: str, base_url: str = DEFAULT_BASE_URL) -> dict:
+    """Like :func:`add_labeller`, also saying the labeller id and whether an old link was voided."""
+    conn = _open_study(db_path)
+    try:
+        lab, token, created = store.create_labeller(conn, name)
+    finally:
+        conn.close()
+    return {"labeller_id": lab.labeller_id, "name": lab.name, "created": created,
+            "url": f"{base_url.rstrip('/')}/s/{token}"}
+
+
+def make_app(db_path: str | Path, instance_path: str | Path | None = None, **config):
+    """The Flask app for a study made by :func:`init_study` (same default instance folder)."""
+    from . import create_app
+
+    return create_app({"DATABASE": str(db_path),
+                       "INSTANCE_PATH": str(instance_path or default_instance_path(db_path)), **config})

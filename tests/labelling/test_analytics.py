@@ -1,0 +1,60 @@
+"""Admin numbers as pure functions over export rows."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dataset.ranking import kendall_tau, kendalls_w, leave_one_out_tau
+from labelling_app import analytics
+
+
+def row(lab, image, ranking, initial=(4, 3, 2, 1, 0), t=5.0, repeat=False, unsure=False):
+    return {"labeller_id": lab, "image_id": image, "ranking": list(ranking), "initial_order": list(initial),
+            "time_spent_s": t, "is_repeat": repeat, "unsure": unsure}
+
+
+ROWS = [
+    row("a", "img1", [0, 1, 2, 3, 4]), row("b", "img1", [0, 1, 2, 4, 3]), row("c", "img1", [1, 0, 2, 3, 4]),
+    row("a", "img2", [4, 3, 2, 1, 0], t=0.5),  # unchanged and fast
+    row("b", "img2", [3, 4, 2, 1, 0]),
+    row("a", "img1", [0, 2, 1, 3, 4], repeat=True),  # a's second look at img1
+]
+
+
+def test_image_agreement_uses_first_showings_only():
+    out = {i["image_id"]: i for i in analytics.image_agreement(ROWS, 5)}
+    assert out["img1"]["m"] == 3
+    assert math.isclose(out["img1"]["w"], kendalls_w([[0, 1, 2, 3, 4], [0, 1, 2, 4, 3], [1, 0, 2, 3, 4]]))
+    assert out["img1"]["consensus"] == [0, 1, 2, 3, 4]
+    assert out["img2"]["m"] == 2
+
+
+def test_labeller_agreement_is_leave_one_out_tau_over_images_with_three_labellers():
+    out = analytics.labeller_agreement(ROWS)
+    loo = leave_one_out_tau(np.array([[0, 1, 2, 3, 4], [0, 1, 2, 4, 3], [1, 0, 2, 3, 4]]))
+    assert set(out) == {"a", "b", "c"}  # img2 has only two labellers: not counted
+    assert math.isclose(out["a"]["tau"], loo[0]) and out["a"]["images"] == 1
+    assert math.isclose(out["c"]["tau"], loo[2])
+
+
+def test_test_retest_pairs_first_and_repeat():
+    out = analytics.test_retest(ROWS)
+    assert list(out) == ["a"]
+    assert math.isclose(out["a"]["tau"], kendall_tau([0, 1, 2, 3, 4], [0, 2, 1, 3, 4]))
+    assert out["a"]["pairs"] == 1 and out["a"]["identical"] == 0
+
+
+def test_suspicious_and_position_bias():
+    sus = analytics.suspicious(ROWS, fast_s=2.0)
+    assert len(sus) == 1 and sus[0]["image_id"] == "img2" and len(sus[0]["reasons"]) == 2
+    bias = analytics.position_bias(ROWS, 5)
+    assert bias["chance"] == 0.2 and math.isclose(bias["top_kept"], 1 / 6)
+
+
+def test_labeller_summary_lists_labellers_without_rankings():
+    queues = {"a": {"name": "A", "done": 3, "total": 10}, "z": {"name": "Zed", "done": 0, "total": 10}}
+    out = {r["labeller_id"]: r for r in analytics.labeller_summary(ROWS, queues, 2.0)}
+    assert out["a"]["suspicious"] == 1 and out["a"]["retest_pairs"] == 1
+    assert out["z"]["done"] == 0 and math.isnan(out["z"]["loo_tau"]) and math.isnan(out["z"]["median_s"])

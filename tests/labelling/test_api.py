@@ -1,0 +1,202 @@
+"""The HTTP surface through Flask's test client: every 4xx stores nothing."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from labelling_app.db import connect
+
+
+def _rankings(db) -> int:
+    conn = connect(db)
+    try:
+        return conn.execute("SELECT count(*) FROM rankings").fetchone()[0]
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize(
+    "body, status, words",
+    [
+        ("{not json", 400, "JSON object"),
+        ("[1, 2]", 400, "JSON object"),
+        ({"ranking": [0, 1, 2, 3, 4]}, 400, "task_key"),
+        ({"ranking": [0, 1, 2, 3]}, 422, "5 grasps"),
+        ({"ranking": [0, 1, 1, 3, 4]}, 422, "repeats grasp"),
+        ({"ranking": [0, 1, 2, 3, 5]}, 422, "out of range"),
+        ({"ranking": ["a", "b", "c", "d", "e"]}, 422, "grasp indices"),
+        ({"ranking": [True, False, 2, 3, 4]}, 422, "grasp indices"),
+        ({"ranking": None}, 422, "grasp indices"),
+        ({"image_id": "no_such_photo"}, 404, "no image"),
+        ({"image_id": "OTHER"}, 400, "not the photo of this task"),
+        ({"task_key": "made-up-key"}, 409, "unknown or stale"),
+        ({"unsure": "yes"}, 422, "unsure"),
+    ],
+)
+def test_bad_submissions_get_4xx_and_store_nothing(labeller, study, body, status, words):
+    t = labeller.next()
+    if isinstance(body, str):
+        r = labeller.post("/api/submit", data=body, content_type="application/json")
+    else:
+        other = "photo_000" if t["image_id"] != "photo_000" else "photo_001"
+        full = {"task_key": t["task_key"], "image_id": t["image_id"], "ranking": [0, 1, 2, 3, 4], **body}
+        if full["image_id"] == "OTHER":
+            full["image_id"] = other
+        if "task_key" not in body and body.get("ranking") == [0, 1, 2, 3, 4]:
+            del full["task_key"]
+        r = labeller.post("/api/submit", full)
+    assert r.status_code == status, r.get_json()
+    assert words in r.get_json()["message"]
+    assert _rankings(study.db) == 0
+
+
+def test_task_of_another_labeller_is_forbidden(make_labeller, study):
+    a, b = make_labeller("A"), make_labeller("B")
+    ta = a.next()
+    r = b.submit(ta, [0, 1, 2, 3, 4])
+    assert r.status_code == 403 and "not assigned to you" in r.get_json()["message"]
+    assert b.post("/api/tasks/reorder", {"task_key": ta["task_key"], "order": [0, 1, 2, 3, 4]}).status_code == 403
+    assert a.submit(ta).status_code == 201
+    assert b.post("/api/undo", {}).status_code == 409  # B has nothing to undo; A's ranking stays
+    assert _rankings(study.db) == 1
+
+
+def test_oversized_body_is_rejected(labeller, study):
+    t = labeller.next()
+    big = {"task_key": t["task_key"], "image_id": t["image_id"], "ranking": [0, 1, 2, 3, 4], "pad": "x" * 100_000}
+    r = labeller.post("/api/submit", big)
+    assert r.status_code == 413
+    assert _rankings(study.db) == 0
+
+
+def test_csrf_is_required_on_every_post(labeller, study):
+    t = labeller.next()
+    body = {"task_key": t["task_key"], "image_id": t["image_id"], "ranking": [0, 1, 2, 3, 4]}
+    assert labeller.client.post("/api/submit", json=body).status_code == 403
+    assert labeller.client.post("/api/submit", json=body, headers={"X-CSRF-Token": "wrong"}).status_code == 403
+    assert labeller.client.post("/logout", data={}).status_code == 403
+    assert labeller.client.post("/admin/login", data={"password": "x"}).status_code == 403
+    assert _rankings(study.db) == 0
+    assert labeller.post("/api/submit", body).status_code == 201
+
+
+def test_not_signed_in_and_stale_links(app, study, helpers):
+    anon = app.test_client()
+    assert anon.get("/api/session").status_code == 401
+    assert anon.post("/api/tasks/next", json={}).status_code == 401
+    assert anon.get("/label").status_code == 401
+    assert anon.get("/s/not-a-token").status_code == 403
+    lab = helpers.Labeller(app, "Bo")
+    assert lab.next() is not None
+    new = helpers.new_token(study.db, "Bo")  # a new link voids the old one and its sessions
+    r = lab.post("/api/tasks/next")
+    assert r.status_code == 401 and "replaced" in r.get_json()["message"]
+    assert app.test_client().get(f"/s/{lab.token}").status_code == 403
+    assert app.test_client().get(f"/s/{new}").status_code == 302
+
+
+def test_images_only_for_signed_in_labellers(labeller, app, study):
+    t = labeller.next()
+    r = labeller.client.get(t["image_url"])
+    assert r.status_code == 200 and r.mimetype == "image/jpeg"
+    assert r.data == (study.photos / f"{t['image_id']}.jpg").read_bytes()
+    assert labeller.client.get("/api/images/nope").status_code == 404
+    assert app.test_client().get(t["image_url"]).status_code == 401
+
+
+def test_output_is_escaped(app, helpers):
+    lab = helpers.Labeller(app, "<script>alert(1)</script> Eve")
+    html = lab.client.get("/label").get_data(as_text=True)
+    assert "<script>alert(1)" not in html and "&lt;script&gt;alert(1)&lt;/script&gt; Eve" in html
+    assert "Content-Security-Policy" in lab.client.get("/label").headers
+
+
+def test_labeller_page_has_cards_script_and_vendored_sortable(labeller):
+    html = labeller.client.get("/label").get_data(as_text=True)
+    assert 'id="cards"' in html and "vendor/Sortable.min.js" in html and 'name="csrf-token"' in html
+    js = labeller.client.get("/static/vendor/Sortable.min.js")
+    assert js.status_code == 200 and b"Sortable" in js.data
+    for g in labeller.session["grasps"]:
+        svg = labeller.client.get(g["icon"])
+        assert svg.status_code == 200 and b"<svg" in svg.data and not g["icon"].endswith("generic.svg")
+
+
+def _admin(app, password="correct horse battery"):
+    c = app.test_client()
+    page = c.get("/admin/login").get_data(as_text=True)
+    token = page.split('name="csrf_token" value="')[1].split('"')[0]
+    r = c.post("/admin/login", data={"password": password, "csrf_token": token})
+    return c, r
+
+
+def test_admin_needs_its_password(app, labeller):
+    assert app.test_client().get("/admin/").status_code == 302
+    _c, r = _admin(app, "wrong password")
+    assert r.status_code == 401
+    c, r = _admin(app)
+    assert r.status_code == 302
+    assert labeller.client.get("/admin/").status_code == 302  # a labeller session is not an admin
+
+
+def test_admin_page_shows_progress_agreement_and_suspicious(app, make_labeller, study):
+    from dataset.ranking import kendalls_w
+
+    labs = [make_labeller(n) for n in ("Ann", "Bob", "Cy")]
+    given = {"Ann": [0, 1, 2, 3, 4], "Bob": [0, 1, 2, 4, 3], "Cy": [1, 0, 2, 3, 4]}
+    by_image: dict[str, dict] = {}  # first showing per labeller (a repeat comes later)
+    for lab, name in zip(labs, given, strict=True):
+        for i in range(5):
+            t = lab.next()
+            r = given[name] if i < 4 else t["initial_order"]  # the last one: unchanged, flagged
+            lab.submit(t, r)
+            by_image.setdefault(t["image_id"], {}).setdefault(name, r)
+    c, _ = _admin(app)
+    html = c.get("/admin/").get_data(as_text=True)
+    for name in given:
+        assert name in html
+    import re
+
+    assert len(re.findall(r"</progress> 5 of 15<", html)) == 3, html  # 12 photos + 3 repeats each
+    assert "unchanged from the initial card order" in html
+    for rs in by_image.values():
+        if len(rs) >= 2:
+            assert f"<td>{kendalls_w(list(rs.values())):.2f}</td>" in html
+    assert "fast (" in html  # test-client submissions take milliseconds
+
+
+def test_export_parquet_and_csv(labeller, study, tmp_path):
+    import pandas as pd
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from labelling_app import export_rankings
+
+    submitted = []
+    for i in range(3):
+        t = labeller.next()
+        r = [4, 3, 2, 1, 0] if i != 1 else [1, 0, 2, 3, 4]
+        labeller.submit(t, r, unsure=(i == 2))
+        submitted.append((t, r))
+    labeller.post("/api/undo", {})  # the last one is withdrawn: not exported
+    n = export_rankings(study.db, tmp_path / "r.parquet")
+    assert n == 2
+    table = pq.read_table(tmp_path / "r.parquet")
+    assert table.schema.field("ranking").type == pa.list_(pa.int8())
+    tax = json.loads(table.schema.metadata[b"graspkit.taxonomy"])
+    assert [g["id"] for g in tax["grasps"]][0] == "open_palm"
+    df = table.to_pandas().set_index("image_id")
+    for t, r in submitted[:2]:
+        row = df.loc[t["image_id"]]
+        assert list(row["ranking"]) == r and list(row["initial_order"]) == t["initial_order"]
+        assert row["labeller_id"] == "ann-lee" and not row["is_repeat"] and not row["unsure"]
+        assert row["time_spent_s"] >= 0 and row["submitted_at"] >= row["started_at"]
+    assert export_rankings(study.db, tmp_path / "r.csv") == 2
+    csv = pd.read_csv(tmp_path / "r.csv")
+    assert sorted(json.loads(x) for x in csv["ranking"]) == sorted(r for _, r in submitted[:2])
+    assert set(csv.columns) >= {"image_id", "capture_id", "hand_image_id", "labeller_id", "ranking",
+                                "initial_order", "started_at", "submitted_at", "time_spent_s",
+                                "is_repeat", "unsure"}
+    with pytest.raises(ValueError, match="parquet or .csv"):
+        export_rankings(study.db, tmp_path / "r.xlsx")
