@@ -1,13 +1,15 @@
 """``graspkit demo``: the whole study on simulated devices, where the right answer is known.
 
-Glue only: every stage calls the public library function a user would call. The stages
-run in order, each prints a short summary, and the demo fails loudly (non-zero exit,
-which stage, why) if a stage produces nothing.
+Glue only: every stage calls the public library function a user would call, in the order
+of the study (record -> label -> dataset -> train -> evaluate -> report). Each stage
+prints a short summary, and the demo fails loudly (non-zero exit, which stage, why) when a
+stage produces nothing or contradicts the known truth.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -31,8 +33,34 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
-        if self.objects < 3:
-            raise ValueError("--objects must be at least 3 (train, validation and test need an object each)")
+        if self.objects < 6:
+            raise ValueError(
+                "--objects must be at least 6: the object-level train/validation/test split "
+                "needs several objects of each shape"
+            )
+        if self.labellers < 2:
+            raise ValueError("--labellers must be at least 2 (agreement needs two people)")
+
+
+@dataclass(frozen=True)
+class DemoSizes:
+    """How big each stage is; ``--quick`` shrinks everything to stay under two minutes."""
+
+    orientations: int
+    trial_s: float
+    eye_size: tuple[int, int]
+    hand_size: tuple[int, int]
+    copies: int
+    image_size: int
+    epochs: int
+    backbone: str
+    lr: float
+
+    @classmethod
+    def for_config(cls, cfg: DemoConfig) -> DemoSizes:
+        if cfg.quick:
+            return cls(2, 0.4, (320, 240), (640, 480), 6, 64, 6, "tiny", 3e-3)
+        return cls(3, 1.0, (640, 480), (1024, 768), 10, 96, 10, "tiny", 2e-3)
 
 
 @dataclass
@@ -41,16 +69,19 @@ class StageResult:
     seconds: float
     summary: dict
     files: list[str] = field(default_factory=list)
+    images: list[tuple[str, str]] = field(default_factory=list)
 
 
 @dataclass
 class DemoContext:
     config: DemoConfig
+    sizes: DemoSizes
     results: list[StageResult] = field(default_factory=list)
     state: dict = field(default_factory=dict)
 
-    def log(self, msg: str) -> None:
-        print(f"    {msg}", file=sys.stderr, flush=True)
+
+def _round(v, nd: int = 3):
+    return round(float(v), nd) if v is not None and np.isfinite(v) else None
 
 
 # ---------------------------------------------------------------------------------------
@@ -58,55 +89,304 @@ class DemoContext:
 # ---------------------------------------------------------------------------------------
 
 
-def stage_ranking_core(ctx: DemoContext) -> StageResult:
-    """11 labellers rank objects from known PL worths; ``fit`` must recover the worths."""
+def stage_record(ctx: DemoContext) -> StageResult:
+    """Record every object x orientation on simulated webcam, GoPro and MYO into MCAP."""
+    from acquisition.config import DevicesConfig
+    from acquisition.inspect import inspect_file
+    from acquisition.recorder import record_session
+    from acquisition.sim.world import contact_sheet, make_world
+
+    cfg, sz = ctx.config, ctx.sizes
+    world = make_world(cfg.objects, cfg.seed)
+    ctx.state["world"] = {o.object_id: o for o in world}
+    plan = [(o.object_id, r) for o in world for r in o.orientations[: sz.orientations]]
+    devices = DevicesConfig()
+    devices.sim.seed = cfg.seed
+    devices.sim.eye_width, devices.sim.eye_height = sz.eye_size
+    devices.sim.hand_width, devices.sim.hand_height = sz.hand_size
+    root = cfg.out / "recordings"
+    if root.exists():
+        shutil.rmtree(root)  # a demo run starts from scratch
+    paths = record_session(root, "demo", plan, devices, duration_s=sz.trial_s, progress=True,
+                           simulate=True, world_objects=world)
+    if len(paths) != len(plan):
+        raise DemoFailure(f"recorded {len(paths)} trial files for {len(plan)} planned trials")
+    counts: dict[str, int] = {}
+    lost = 0
+    for p in paths:
+        info = inspect_file(p)
+        for t in info.topics:
+            counts[t.topic] = counts.get(t.topic, 0) + t.count
+        lost += sum(info.lost.values())
+    for topic in ("/eye/still", "/hand/still", "/eye/image", "/myo/emg", "/myo/imu", "/events"):
+        if counts.get(topic, 0) == 0:
+            raise DemoFailure(f"the recordings hold no {topic} messages")
+    import cv2
+
+    sheet = cfg.out / "world.png"
+    cv2.imwrite(str(sheet), contact_sheet(world[: min(6, len(world))], tile=(320, 240), seed=cfg.seed))
+    ctx.state["recordings"] = root
+    ctx.state["trial_files"] = paths
+    summary = {
+        "objects": len(world),
+        "trials (MCAP files)": len(paths),
+        "MCAP MB": _round(sum(p.stat().st_size for p in paths) / 1e6, 2),
+        "lost MYO packets found and logged": lost,
+    }
+    summary.update({f"messages {t}": c for t, c in sorted(counts.items())})
+    files = [str(p) for p in paths] + [str(root / "demo" / "session.json")]
+    return StageResult("record", 0.0, summary, files, [(str(sheet), "eye and hand views of the simulated objects")])
+
+
+def stage_label(ctx: DemoContext) -> StageResult:
+    """Import the eye stills into the labelling app; 11 simulated labellers rank every photo
+    through its HTTP API, as a browser would; export the rankings."""
+    import pandas as pd
+
+    from acquisition.sim.world import true_log_worths
+    from dataset.ids import parse_capture_id, split_image_id
     from dataset.plackett_luce import fit
     from dataset.ranking import (
         average_overlap,
         average_overlap_chance,
         consensus_ranking,
+        kendalls_w,
         ranking_from_scores,
     )
-    from dataset.taxonomy import DEFAULT_TAXONOMY
+    from labelling_app import add_labeller, export_rankings, import_images, init_study
+    from labelling_app.client import LabellerClient
+    from labelling_app.server import serve_in_thread
+    from labelling_app.study import make_app
 
     from .sim_labellers import make_labellers
 
     cfg = ctx.config
-    n = DEFAULT_TAXONOMY.n
-    rng = np.random.default_rng([cfg.seed, 2])
-    labellers = make_labellers(cfg.labellers, n, cfg.seed)
-    n_images = 200
-    truths = rng.normal(scale=1.2, size=(n_images, n))
-    errors, aos, taus_ok = [], [], 0
-    for truth in truths:
-        rankings = np.array([lab.rank(truth, rng) for lab in labellers])
-        est = fit(rankings, n)
-        errors.append(np.corrcoef(est, truth)[0, 1])
-        true_rank = ranking_from_scores(truth)
-        aos.append(average_overlap(consensus_ranking(rankings, n), true_rank))
-        taus_ok += int(ranking_from_scores(est)[0] == true_rank[0])
+    db = cfg.out / "labels.sqlite"
+    for stale in (db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")):
+        stale.unlink(missing_ok=True)
+    taxonomy, _password = init_study(db)
+    report = import_images(db, ctx.state["recordings"])
+    if report.total == 0:
+        raise DemoFailure(f"no eye-view photo could be imported: {report.summary()}")
+    world = ctx.state["world"]
+    labellers = make_labellers(cfg.labellers, taxonomy.n, cfg.seed)
+    rng = np.random.default_rng([cfg.seed, 3])
+    base_url, stop = serve_in_thread(make_app(db))
+    submitted = 0
+    by_capture: dict[str, list[list[int]]] = {}
+    try:
+        from tqdm import tqdm
+
+        bar = tqdm(total=report.total * len(labellers), desc="labelling", unit="ranking", file=sys.stderr)
+        for lab in labellers:
+            client = LabellerClient.sign_in(add_labeller(db, lab.name, base_url))
+            while (task := client.next_task()) is not None:
+                capture, _view = split_image_id(task["image_id"])
+                key = parse_capture_id(capture)
+                truth = true_log_worths(world[key.object_id], key.orientation, taxonomy)
+                ranking = lab.rank(truth, rng)
+                receipt = client.submit(task, ranking)
+                if not receipt.get("duplicate"):
+                    by_capture.setdefault(capture, []).append(ranking)
+                    submitted += 1
+                bar.update(1)
+        bar.close()
+    finally:
+        stop()
+    out = cfg.out / "rankings.parquet"
+    rows = export_rankings(db, out)
+    table = pd.read_parquet(out)
+    first_time = table[~table["is_repeat"].astype(bool)]
+    expected = len(ctx.state["trial_files"]) * len(labellers)
+    if len(first_time) != expected:
+        raise DemoFailure(
+            f"expected {expected} first-time rankings (photos x labellers), exported {len(first_time)}"
+        )
+    # The ranking core on the labels the app collected: does the PL fit of the labellers'
+    # rankings recover each object's true worths, and how far does their consensus get?
+    corrs, aos, ws = [], [], []
+    for capture, rankings in by_capture.items():
+        key = parse_capture_id(capture)
+        truth = true_log_worths(world[key.object_id], key.orientation, taxonomy)
+        est = fit(np.array(rankings), taxonomy.n)
+        corrs.append(np.corrcoef(est, truth)[0, 1])
+        aos.append(average_overlap(consensus_ranking(rankings, taxonomy.n), ranking_from_scores(truth)))
+        ws.append(kendalls_w(rankings))
+    ctx.state["rankings"] = out
+    ctx.state["labels_db"] = db
+    ctx.state["taxonomy"] = taxonomy
     summary = {
-        "images": n_images,
-        "labellers": cfg.labellers,
-        "median_corr_fitted_vs_true_worths": round(float(np.median(errors)), 3),
-        "consensus_ao_vs_truth": round(float(np.mean(aos)), 3),
-        "chance_ao": round(average_overlap_chance(n), 3),
-        "fitted_top1_correct": round(taus_ok / n_images, 3),
+        "photos imported": len(report.added),
+        "labellers": len(labellers),
+        "rankings submitted over HTTP": submitted,
+        "rankings exported (incl. repeats)": rows,
+        "repeats (test-retest)": int(len(table) - len(first_time)),
+        "mean Kendall's W per photo": _round(np.nanmean(ws)),
+        "PL fit vs true worths, median correlation": _round(np.median(corrs)),
+        "labellers' consensus AO vs true ranking": _round(np.mean(aos)),
+        "chance AO": _round(average_overlap_chance(taxonomy.n)),
     }
-    if summary["consensus_ao_vs_truth"] <= summary["chance_ao"]:
-        raise DemoFailure(f"the labellers' consensus is no better than chance: {summary}")
-    return StageResult("ranking core", 0.0, summary)
+    return StageResult("label", 0.0, summary, [str(db), str(out)])
+
+
+def stage_dataset(ctx: DemoContext) -> StageResult:
+    """Segment, blur and composite the hand stills onto noise backgrounds; Parquet shards."""
+    from dataset.build import BuildConfig, build_dataset
+    from dataset.inspect import render_preview
+    from dataset.validate import validate_dataset
+
+    cfg, sz = ctx.config, ctx.sizes
+    out = cfg.out / "dataset"
+    if out.exists():
+        shutil.rmtree(out)
+    report = build_dataset(
+        BuildConfig(sessions=ctx.state["recordings"], rankings=ctx.state["rankings"], out=out,
+                    copies=sz.copies, size=sz.image_size, split=0.67, seed=cfg.seed, workers=2),
+        progress=True,
+    )
+    if report.rows == 0:
+        raise DemoFailure(f"the dataset build wrote no rows; skipped: {report.skipped_counts}")
+    problems = validate_dataset(out)
+    if problems:
+        raise DemoFailure("the dataset does not validate: " + "; ".join(map(str, problems[:5])))
+    for split in ("train", "test"):
+        if report.counts.get(split, {}).get("rows", 0) == 0:
+            raise DemoFailure(f"the {split} split is empty: {report.counts}")
+    preview = cfg.out / "dataset_preview.png"
+    render_preview(out, preview, split="train", n=12, cols=6, tile=160)
+    ctx.state["dataset"] = out
+    summary = {"rows": report.rows, "sources used": report.sources_used,
+               "sources skipped": report.sources_skipped}
+    for split, c in report.counts.items():
+        summary[f"{split}: rows / objects"] = f"{c.get('rows', 0)} / {c.get('objects', 0)}"
+    files = [str(p) for p in sorted((out / "data").glob("*.parquet"))] + [str(report.info_path), str(report.card_path)]
+    return StageResult("dataset", 0.0, summary, files, [(str(preview), "augmented training images with boxes")])
+
+
+def stage_train(ctx: DemoContext) -> StageResult:
+    """Train a small CNN with the Plackett-Luce likelihood of every labeller's ranking."""
+    from dataset.train import TrainConfig, train
+
+    cfg, sz = ctx.config, ctx.sizes
+    run = cfg.out / "run"
+    if run.exists():
+        shutil.rmtree(run)
+    result = train(TrainConfig(
+        data=str(ctx.state["dataset"]), out=str(run), backbone=sz.backbone, weights="none",
+        epochs=sz.epochs, lr=sz.lr, batch_size=32, weight_decay=1e-4, image_size=sz.image_size,
+        device="cpu", workers=0, seed=cfg.seed, patience=0, progress=True, plots=True,
+    ))
+    if not result.best_checkpoint.exists():
+        raise DemoFailure(f"training wrote no checkpoint in {run}")
+    hist = result.history
+    ctx.state["run"] = run
+    summary = {
+        "backbone": sz.backbone,
+        "epochs": result.epochs_completed,
+        "best epoch": result.best_epoch,
+        "first train NLL": _round(hist[0].get("train_nll")) if hist else None,
+        "last train NLL": _round(hist[-1].get("train_nll")) if hist else None,
+        "best validation NLL": _round(result.best_val_nll),
+    }
+    images = [(str(p), p.stem.replace("_", " ")) for p in sorted(run.glob("*.png"))]
+    return StageResult("train", 0.0, summary, [str(result.best_checkpoint), str(run / "metrics.jsonl")], images)
+
+
+def stage_evaluate(ctx: DemoContext) -> StageResult:
+    """Evaluate on the held-out objects: AO vs chance vs the labellers' own ceiling."""
+    from dataset.evaluate import evaluate_run
+    from dataset.plots import write_run_plots
+    from dataset.predict import predict
+
+    cfg = ctx.config
+    run = ctx.state["run"]
+    m = evaluate_run(run, split="test", progress=False)
+    plots = write_run_plots(run, split="test", n_samples=6, seed=cfg.seed)
+    ao, chance = m["ao"], m["chance_ao"]
+    ceiling = m.get("ceiling_ao")
+    margin = ao - chance
+    ctx.state["metrics"] = m
+    # one prediction through the public predict() path, on a held-out hand still
+    hand = next(iter(sorted(Path(ctx.state["recordings"]).rglob("*.mcap"))))
+    from acquisition.stills import read_stills
+
+    still = next(s for s in read_stills(hand, views=("hand",)))
+    img_path = cfg.out / "example_hand_still.jpg"
+    img_path.write_bytes(still.data)
+    pred = predict(run, [img_path])[0]
+    ctx.state["example_prediction"] = pred
+    summary = {
+        "test images": m.get("n_images"),
+        "test rankings": m.get("n_rankings"),
+        "average overlap (AO)": _round(ao),
+        "chance AO": _round(chance),
+        "margin over chance": _round(margin),
+        "labellers' ceiling AO": _round(ceiling),
+        "top-1 vs plurality": _round(m.get("top1")),
+        "chance top-1": _round(m.get("chance_top1")),
+        "Kendall tau": _round(m.get("kendall_tau")),
+        "NLL per ranking": _round(m.get("nll")),
+        "chance NLL": _round(m.get("chance_nll")),
+        "KL(labellers' PL fit || model)": _round(m.get("kl")),
+        "KL(labellers' PL fit || uniform)": _round(m.get("kl_uniform")),
+    }
+    if not margin > 0.03:
+        raise DemoFailure(f"the model does not beat chance clearly on held-out objects: AO {ao:.3f} vs chance {chance:.3f}")
+    images = [(str(p), p.stem.replace("_", " ")) for p in plots]
+    return StageResult("evaluate", 0.0, summary, [str(run / "eval" / "test" / "metrics.json")], images)
+
+
+def stage_report(ctx: DemoContext) -> StageResult:
+    """One page with the numbers, the plots and links to every file."""
+    from .report import ReportSection, write_report
+
+    cfg = ctx.config
+    m = ctx.state.get("metrics", {})
+    ao, chance, ceiling = m.get("ao"), m.get("chance_ao"), m.get("ceiling_ao")
+    headline = [
+        ("AO on held-out objects", f"{ao:.3f}" if ao is not None else "n/a", bool(ao and chance and ao > chance)),
+        ("chance AO", f"{chance:.3f}" if chance is not None else "n/a", None),
+        ("labellers' ceiling AO", f"{ceiling:.3f}" if ceiling is not None else "n/a", None),
+        ("top-1 vs plurality", f"{m.get('top1', float('nan')):.3f}", None),
+    ]
+    sections = [ReportSection(r.name, r.summary, r.images, r.files) for r in ctx.results]
+    pred = ctx.state.get("example_prediction")
+    if pred:
+        sections.append(ReportSection("predict", {"image": pred.get("image"), **{
+            f"P({g})": round(p, 3) for g, p in pred.get("probabilities", {}).items()}}))
+    path = write_report(cfg.out / "report.html", "graspkit demo",
+                        f"{cfg.objects} simulated objects, {cfg.labellers} simulated labellers"
+                        f"{' (quick)' if cfg.quick else ''}", headline, sections, commands=next_commands(cfg))
+    return StageResult("report", 0.0, {"report": str(path)}, [str(path)])
+
+
+def next_commands(cfg: DemoConfig) -> list[str]:
+    out = cfg.out
+    first = sorted((out / "recordings").rglob("*.mcap"))
+    mcap = str(first[0]) if first else str(out / "recordings")
+    return [
+        f"graspkit inspect {mcap}    # then open the same file in Foxglove (Image panel: /eye/image)",
+        f"graspkit label serve --demo {out}    # try the labelling app on the demo's photos",
+        f"graspkit dataset inspect {out / 'dataset'} --preview {out / 'preview.png'}",
+        f"graspkit evaluate {out / 'run'} --split test",
+        f"graspkit predict {out / 'run'} {out / 'example_hand_still.jpg'}",
+    ]
 
 
 STAGES: list[tuple[str, Callable[[DemoContext], StageResult]]] = [
-    ("ranking core: PL fit recovers simulated labellers' worths", stage_ranking_core),
+    ("record a simulated session (webcam, GoPro, MYO -> MCAP)", stage_record),
+    ("label: simulated labellers rank every eye-view photo through the app", stage_label),
+    ("dataset: segment, augment and write Parquet shards split by object", stage_dataset),
+    ("train a small CNN with the Plackett-Luce loss", stage_train),
+    ("evaluate on held-out objects", stage_evaluate),
+    ("report", stage_report),
 ]
 
 
 def run_demo(config: DemoConfig, stages=None) -> list[StageResult]:
     """Run every stage; returns their results (also written to ``OUT/demo_summary.json``)."""
     config.out.mkdir(parents=True, exist_ok=True)
-    ctx = DemoContext(config)
+    ctx = DemoContext(config, DemoSizes.for_config(config))
     stages = stages or STAGES
     t_all = time.perf_counter()
     for i, (title, fn) in enumerate(stages, 1):
@@ -125,5 +405,8 @@ def run_demo(config: DemoConfig, stages=None) -> list[StageResult]:
         print(f"      ({res.seconds:.1f} s)", file=sys.stderr, flush=True)
     summary_path = config.out / "demo_summary.json"
     summary_path.write_text(json.dumps([asdict(r) for r in ctx.results], indent=2, default=str))
-    print(f"demo finished in {time.perf_counter() - t_all:.1f} s; summary: {summary_path}", file=sys.stderr)
+    took = time.perf_counter() - t_all
+    print(f"\ndemo finished in {took:.0f} s. Open {config.out / 'report.html'}\nLook further:", file=sys.stderr)
+    for c in next_commands(config):
+        print(f"  {c}", file=sys.stderr)
     return ctx.results

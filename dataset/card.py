@@ -1,0 +1,117 @@
+"""The dataset card (README.md) of a built dataset, rendered from ``meta/info.json``.
+
+The YAML front matter is what Hugging Face ``datasets`` reads: ``configs`` points each split
+at its shards and ``dataset_info.features`` declares ``image`` as an image, so
+``load_dataset(folder)`` decodes it. The body tells a person what is in the folder and how
+it was made.
+"""
+
+from __future__ import annotations
+
+import json
+
+from .shards import hf_features_yaml
+
+
+def _yaml_scalar(v) -> str:
+    return json.dumps(v) if isinstance(v, str) else str(v)
+
+
+def _features_yaml(indent: str = "  ") -> list[str]:
+    lines = []
+    for f in hf_features_yaml():
+        lines.append(f"{indent}- name: {f['name']}")
+        for k, v in f.items():
+            if k == "name":
+                continue
+            if isinstance(v, dict):
+                lines.append(f"{indent}  {k}:")
+                for k2, v2 in v.items():
+                    lines.append(f"{indent}    {k2}: {v2}")
+            else:
+                lines.append(f"{indent}  {k}: {v}")
+    return lines
+
+
+def render_card(info: dict) -> str:
+    splits = info["splits"]
+    lines = ["---", "configs:", "- config_name: default", "  data_files:"]
+    for s in splits:
+        lines += [f"  - split: {s}", f"    path: data/{s}-*.parquet"]
+    lines += ["dataset_info:", "  features:"] + _features_yaml("  ")
+    lines += ["  splits:"]
+    for s, c in splits.items():
+        lines += [f"  - name: {s}", f"    num_examples: {c['rows']}"]
+    lines += [
+        "task_categories:",
+        "- image-classification",
+        "tags:",
+        "- grasp-type",
+        "- ranking",
+        "- plackett-luce",
+        "- prosthetics",
+        "---",
+        "",
+    ]
+    counts = info["counts"]
+    settings = info["settings"]
+    tax = info["taxonomy"]["grasps"]
+    body = [
+        f"# {info['name']}: hand-view grasp-type dataset",
+        "",
+        "Augmented hand-view photos of objects, each with every labeller's ranking of five (or n)",
+        "grasp types, most suitable first. Built by `graspkit dataset build` "
+        f"(graspkit {info['provenance']['graspkit']}, schema {info['schema_version']}).",
+        "",
+        "## Contents",
+        "",
+        "| split | rows | photos | objects | shards |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for s, c in splits.items():
+        body.append(f"| {s} | {c['rows']} | {c['sources']} | {c['objects']} | {c['shards']} |")
+    body += [
+        "",
+        f"{counts['rows']} rows from {counts['sources_used']} photos "
+        f"({counts['sources_found']} found, {counts['sources_skipped']} left out), "
+        f"{counts['rankings_used']} photo/ranking pairs by {counts['labellers']} labellers.",
+        "",
+        f"Splits are by **{info['split_by']}**: no {info['split_by']} appears in two splits "
+        f"(train fraction {settings['split']}, validation {settings['val_fraction']:.3g}, test the rest).",
+        "",
+        "## Grasp taxonomy (ranking indices)",
+        "",
+        "| index | id | name |",
+        "|---:|---|---|",
+    ]
+    for i, g in enumerate(tax):
+        body.append(f"| {i} | `{g['id']}` | {g['name']} |")
+    body += [
+        "",
+        "`rankings` is a list with one ranking per labeller (`labeller_ids` in the same order); a",
+        "ranking lists grasp indices best first (-1 pads a top-k ranking).",
+        "",
+        "## How it was made",
+        "",
+        "Each hand-view photo (taken in front of a black curtain) was segmented, the object",
+        "blurred at random and composited at a random place on a background of Gaussian noise;",
+        f"{settings['copies']} copies per photo at {settings['size']}x{settings['size']} pixels, "
+        f"JPEG quality {settings['jpeg_quality']}. The bounding box (`bbox_*`, pixels, pascal_voc,",
+        "max exclusive) comes from the placed mask. Every image is reproducible from its source",
+        "photo, `copy_index` and `aug_seed`; `aug_params` holds the parameters used (JSON).",
+        f"Build seed: {settings['seed']}. Photos left out (no rankings, unreadable, flagged masks)",
+        "are listed with reasons in `meta/info.json` (`skipped`).",
+        "",
+        "## Loading",
+        "",
+        "```python",
+        "import pandas as pd",
+        'df = pd.read_parquet("data/")                        # all splits',
+        "import datasets",
+        'ds = datasets.load_dataset("path/to/this/folder")    # image decoded to PIL',
+        "```",
+        "",
+        "Column reference: graspkit's docs/dataset.md.",
+        "",
+    ]
+    return "\n".join(lines + body)

@@ -1,0 +1,187 @@
+"""``graspkit dataset export``: training shards of one split for other tools.
+
+* ``parquet``: the split's rows re-cut into files of at most ``--shard-size`` bytes
+  (``<split>-00000-of-0000N.parquet``, same schema).
+* ``webdataset``: POSIX tar shards ``<split>-000000.tar``; each sample is ``KEY.jpg`` (the
+  augmented image) and ``KEY.json`` (rankings, labeller ids, bbox, ids, taxonomy, params).
+  WebDataset splits a member name at its first dot, so keys (the sample ids) never hold
+  one; a key with a dot is refused rather than silently changed.
+
+Both stream row group by row group, and write ``_export.json`` (underscore: Parquet readers skip it) describing what was made.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import tarfile
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .folder import open_info, shard_files
+from .shards import shard_name, write_bytes_atomic, writer_options
+
+FORMATS = ("parquet", "webdataset")
+_SIZE_RE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kmgt]?i?b?)?\s*$", re.IGNORECASE)
+_UNITS = {"": 1, "b": 1, "k": 10**3, "m": 10**6, "g": 10**9, "t": 10**12,
+          "ki": 2**10, "mi": 2**20, "gi": 2**30, "ti": 2**40}
+
+
+def parse_size(text: str | int) -> int:
+    """``"256MB"`` -> 256_000_000, ``"1GiB"`` -> 2**30, ``4096`` -> 4096."""
+    if isinstance(text, int):
+        return text
+    m = _SIZE_RE.match(str(text))
+    if not m:
+        raise ValueError(f"--shard-size {text!r} is not a size such as 256MB, 1GiB or 500000")
+    unit = (m.group(2) or "").lower().rstrip("b")
+    value = int(float(m.group(1)) * _UNITS[unit])
+    if value < 1024:
+        raise ValueError(f"--shard-size {text!r} is below 1 KB; give e.g. 256MB")
+    return value
+
+
+def _batches(paths, batch_size=64):
+    for p in paths:
+        yield from pq.ParquetFile(p).iter_batches(batch_size=batch_size)
+
+
+def export_parquet(root: Path, split: str, out: Path, max_bytes: int) -> list[Path]:
+    paths = shard_files(root, split)[split]
+    out.mkdir(parents=True, exist_ok=True)
+    parts: list[Path] = []
+    writer = None
+    size = 0
+    schema = pq.read_schema(paths[0])
+    opts = writer_options(schema)
+    opts.pop("row_group_size")
+    for batch in _batches(paths):
+        est = batch.nbytes
+        if writer is not None and size + est > max_bytes:
+            writer.close()
+            writer = None
+        if writer is None:
+            parts.append(out / f".part-{len(parts):05d}.parquet.tmp")
+            writer = pq.ParquetWriter(parts[-1], schema, **opts)
+            size = 0
+        writer.write_table(pa.Table.from_batches([batch], schema=schema))
+        size += est
+    if writer is not None:
+        writer.close()
+    final = []
+    for i, p in enumerate(parts):
+        dst = out / shard_name(split, i, len(parts))
+        p.replace(dst)
+        final.append(dst)
+    return final
+
+
+def sample_json(row: dict, taxonomy_ids: list[str]) -> dict:
+    """The ``.json`` member of a WebDataset sample."""
+    return {
+        "sample_id": row["sample_id"],
+        "source_image_id": row["source_image_id"],
+        "session_id": row["session_id"],
+        "object_id": row["object_id"],
+        "orientation": row["orientation"],
+        "split": row["split"],
+        "copy_index": row["copy_index"],
+        "width": row["width"],
+        "height": row["height"],
+        "bbox": [row["bbox_x_min"], row["bbox_y_min"], row["bbox_x_max"], row["bbox_y_max"]],
+        "bbox_format": "pascal_voc (x_min, y_min, x_max, y_max), pixels, max exclusive",
+        "rankings": row["rankings"],
+        "labeller_ids": row["labeller_ids"],
+        "taxonomy": taxonomy_ids,
+        "aug_seed": row["aug_seed"],
+        "aug_params": json.loads(row["aug_params"]),
+    }
+
+
+def _add_member(tar: tarfile.TarFile, name: str, data: bytes) -> None:
+    ti = tarfile.TarInfo(name)
+    ti.size = len(data)
+    ti.mtime = 0  # reproducible shards
+    ti.mode = 0o644
+    tar.addfile(ti, io.BytesIO(data))
+
+
+def export_webdataset(root: Path, split: str, out: Path, max_bytes: int, taxonomy_ids: list[str]) -> list[Path]:
+    paths = shard_files(root, split)[split]
+    out.mkdir(parents=True, exist_ok=True)
+    shards: list[Path] = []
+    tar = None
+    size = 0
+    tmp = None
+
+    def close():
+        nonlocal tar, tmp
+        if tar is not None:
+            tar.close()
+            final = out / f"{split}-{len(shards):06d}.tar"
+            tmp.replace(final)
+            shards.append(final)
+            tar = None
+
+    for batch in _batches(paths):
+        for row in batch.to_pylist():
+            key = row["sample_id"]
+            if "." in key or "/" in key:
+                raise ValueError(
+                    f"sample id {key!r} contains '.' or '/', which WebDataset would split; "
+                    "rebuild the dataset with ids from dataset.ids"
+                )
+            jpg = row["image"]["bytes"]
+            meta = json.dumps(sample_json(row, taxonomy_ids), sort_keys=True).encode()
+            need = len(jpg) + len(meta) + 4 * 512
+            if tar is not None and size + need > max_bytes:
+                close()
+            if tar is None:
+                tmp = out / f".{split}-{len(shards):06d}.tar.tmp"
+                tar = tarfile.open(tmp, "w", format=tarfile.USTAR_FORMAT)
+                size = 1024
+            _add_member(tar, f"{key}.jpg", jpg)
+            _add_member(tar, f"{key}.json", meta)
+            size += need
+    close()
+    return shards
+
+
+def export_dataset(root: str | Path, out: str | Path, *, format: str = "parquet", split: str = "train",
+                   shard_size: str | int = "256MB", overwrite: bool = False) -> list[Path]:
+    """Write the ``split`` of the dataset at ``root`` as ``format`` shards into ``out``."""
+    root, out = Path(root), Path(out)
+    if format not in FORMATS:
+        raise ValueError(f"--format must be one of {FORMATS}, got {format!r}")
+    info = open_info(root)
+    max_bytes = parse_size(shard_size)
+    if out.resolve() == (root / "data").resolve():
+        raise ValueError("--out must not be the dataset's own data/ folder")
+    old = sorted(out.glob(f"{split}-*.parquet")) + sorted(out.glob(f"{split}-*.tar")) if out.is_dir() else []
+    if old:
+        if not overwrite:
+            raise FileExistsError(
+                f"{out} already holds {len(old)} {split} shard(s) (e.g. {old[0].name}); "
+                "pass --overwrite to replace them or choose another --out"
+            )
+        for p in old:
+            p.unlink()
+    tax_ids = [g["id"] for g in info["taxonomy"]["grasps"]]
+    if format == "parquet":
+        files = export_parquet(root, split, out, max_bytes)
+    else:
+        files = export_webdataset(root, split, out, max_bytes, tax_ids)
+    manifest = {
+        "source": str(root.resolve()),
+        "format": format,
+        "split": split,
+        "shard_size_bytes": max_bytes,
+        "files": [p.name for p in files],
+        "taxonomy": info["taxonomy"],
+        "schema_version": info.get("schema_version"),
+    }
+    write_bytes_atomic(json.dumps(manifest, indent=2).encode(), out / "_export.json")
+    return files
