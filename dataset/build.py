@@ -41,7 +41,7 @@ from .shards import (
     write_table_atomic,
 )
 from .sources import SourceProblem, SourceRef, find_manifest, iter_sources
-from .splits import SPLITS, assign_splits
+from .splits import SPLITS, assign_splits, assign_splits_stratified
 from .taxonomy import Taxonomy
 
 ENGINES = ("process", "ray")
@@ -70,6 +70,7 @@ class BuildConfig:
     split: float = 0.8
     val_fraction: float | None = None
     by: str = "object"
+    stratify: str = "top1"  # top1: spread each group's most-chosen grasp over the splits; none
     seed: int = 0
     workers: int = field(default_factory=default_workers)
     engine: str = "process"
@@ -250,7 +251,16 @@ def plan_build(config: BuildConfig, taxonomy: Taxonomy | None = None) -> BuildPl
     without_source = sorted(set(labels.by_capture) - set(seen))
 
     group_of = (lambda r: r.object_id) if config.by == "object" else (lambda r: r.session_id)
-    split_of_group = assign_splits((group_of(r) for r in usable), config.split, config.val_fraction, config.seed)
+    if config.stratify == "top1":
+        firsts: dict[str, list[int]] = {}
+        for r in usable:
+            firsts.setdefault(group_of(r), []).extend(rk[0] for _, rk in labels.by_capture[r.capture_id])
+        strata = {g: str(max(sorted(set(f)), key=Counter(f).__getitem__)) for g, f in firsts.items()}
+        split_of_group = assign_splits_stratified(strata, config.split, config.val_fraction, config.seed)
+    elif config.stratify == "none":
+        split_of_group = assign_splits((group_of(r) for r in usable), config.split, config.val_fraction, config.seed)
+    else:
+        raise ValueError(f"stratify must be 'top1' or 'none', got {config.stratify!r}")
     groups: dict[str, list[str]] = {s: [] for s in SPLITS}
     for g, s in sorted(split_of_group.items()):
         groups[s].append(g)
@@ -291,6 +301,7 @@ def _settings(config: BuildConfig) -> dict:
         "split": config.split,
         "val_fraction": config.val_fraction if config.val_fraction is not None else (1 - config.split) / 2,
         "by": config.by,
+        "stratify": config.stratify,
         "seed": config.seed,
         "shard_rows": config.shard_rows,
         "jpeg_quality": config.jpeg_quality,

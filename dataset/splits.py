@@ -60,3 +60,48 @@ def assign_splits(
     for i, g in enumerate(order):
         out[g] = SPLITS[0] if i < n_train else SPLITS[1] if i < n_train + n_val else SPLITS[2]
     return out
+
+
+def assign_splits_stratified(
+    strata: dict[str, str], train: float = 0.8, validation: float | None = None, seed: int = 0
+) -> dict[str, str]:
+    """``{group: split}`` with every stratum spread over the splits in proportion.
+
+    ``strata`` maps each group (object) to a stratum, e.g. the grasp most labellers put
+    first. A random split of a few dozen objects easily puts all boxes in validation and
+    none in training; dealing each stratum's groups (in seeded-hash order) to the split
+    whose share is furthest behind keeps every split representative. Ties go to the split
+    furthest behind overall, so strata of one or two groups still fill validation and test.
+    """
+    if validation is None:
+        validation = (1.0 - train) / 2
+    split_sizes(max(len(strata), 1), train, validation)  # validates the fractions
+    fracs = (train, validation, max(0.0, 1.0 - train - validation))
+    total = [0, 0, 0]
+    out: dict[str, str] = {}
+    by_stratum: dict[str, list[str]] = {}
+    for g, s in strata.items():
+        by_stratum.setdefault(str(s), []).append(g)
+    for stratum in sorted(by_stratum, key=lambda s: (stable_hash("stratum", seed, s), s)):
+        local = [0, 0, 0]
+        members = sorted(by_stratum[stratum], key=lambda g: (stable_hash("split", seed, g), g))
+        for i, g in enumerate(members):
+            def key(k: int, i: int = i) -> tuple[float, float]:
+                n_global = sum(total) + 1
+                return (fracs[k] * (i + 1) - local[k], fracs[k] * n_global - total[k])
+
+            k = max((k for k in range(3) if fracs[k] > 1e-9), key=key)
+            local[k] += 1
+            total[k] += 1
+            out[g] = SPLITS[k]
+    # with 3+ groups, every split that should exist gets at least one group
+    if len(out) >= 3:
+        for k in (1, 2, 0):
+            if fracs[k] > 1e-9 and total[k] == 0:
+                donor = max(range(3), key=lambda j: total[j])
+                g = sorted((g for g, s in out.items() if s == SPLITS[donor]),
+                           key=lambda g: (stable_hash("move", seed, g), g))[0]
+                out[g] = SPLITS[k]
+                total[donor] -= 1
+                total[k] += 1
+    return out

@@ -27,6 +27,9 @@ def register(subparsers) -> None:
     b.add_argument("--val-fraction", type=float, default=None,
                    help="validation fraction (default: half of what --split leaves; test gets the rest)")
     b.add_argument("--by", choices=("object", "session"), default="object", help="split unit (default object)")
+    b.add_argument("--stratify", choices=("top1", "none"), default="top1",
+                   help="top1 (default): spread the objects most labellers rank first for each grasp "
+                        "over every split; none: plain seeded shuffle of the objects")
     b.add_argument("--seed", type=int, default=0, help="seed of the split and the augmentation (default 0)")
     b.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count, max 8)")
     b.add_argument("--engine", choices=("process", "ray"), default="process",
@@ -77,6 +80,7 @@ def _build(args: argparse.Namespace) -> int:
         split=args.split,
         val_fraction=args.val_fraction,
         by=args.by,
+        stratify=args.stratify,
         seed=args.seed,
         workers=args.workers if args.workers is not None else default_workers(),
         engine=args.engine,

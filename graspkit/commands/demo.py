@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "an HTML report. Everything lands in --out.",
     )
     p.add_argument("--out", default="demo_out", help="folder for everything the demo makes (default: demo_out)")
-    p.add_argument("--objects", type=int, default=12, help="number of simulated objects (default: 12)")
+    p.add_argument("--objects", type=int, default=24, help="number of simulated objects, at least 12 (default: 24)")
     p.add_argument("--quick", action="store_true", help="smaller everything: under 2 minutes")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)

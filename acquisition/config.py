@@ -1,0 +1,196 @@
+"""The devices file (TOML): which cameras and armband to use and how, as dataclasses.
+
+One table per device plus ``[recorder]`` and ``[sim.*]`` for the simulators::
+
+    [eye]            # head-mounted webcam -> /eye/image, /eye/still
+    device = "0"     # OpenCV index or /dev/video path
+    width = 1600
+    height = 1200
+    fps = 30
+    latency_ms = 40  # capture-to-receipt latency, measured with the sync check
+
+    [hand]           # palm GoPro -> /hand/still + video attachment
+    host = "172.2x.1xx.51"   # Open GoPro over USB/Wi-Fi (whatever the camera reports)
+    shutter_latency_ms = 450
+
+    [myo]
+    address = ""     # BLE address; empty = first MYO found
+    latency_ms = 37
+
+    [recorder]
+    flush_interval_s = 1.0
+
+A real driver class is built as ``Cls(config)`` with its dataclass below (see
+docs/acquisition.md, "Drivers").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+
+@dataclass
+class WebcamConfig:
+    name: str = "eye"
+    device: str = "0"
+    width: int = 1600
+    height: int = 1200
+    fps: float = 30.0
+    fourcc: str = "MJPG"
+    latency_ms: float = 40.0
+    queue_size: int = 64
+    simulate: bool = False
+    # real-driver settings (acquisition/drivers/webcam.py, docs/devices.md)
+    passthrough: bool = True  # keep the camera's JPEG bytes (CONVERT_RGB off / FFmpeg raw mode)
+    jpeg_quality: int = 92  # only when frames must be decoded and encoded
+    realtime: str = "auto"  # pace files at fps: "auto" (files yes, cameras no), "yes", "no"
+    loop: bool = False  # restart a video file at its end
+    fix_huffman: bool = True  # add the standard Huffman tables to UVC frames that lack them
+    open_timeout_s: float = 5.0
+    read_timeout_s: float = 2.0  # a live camera silent this long is reported as unplugged
+
+
+@dataclass
+class GoProConfig:
+    name: str = "hand"
+    host: str = ""  # IP of the camera's Open GoPro HTTP API; empty = discover
+    shutter_latency_ms: float = 450.0
+    shutter_uncertainty_ms: float = 25.0
+    record_video: bool = True
+    timeout_s: float = 10.0
+    simulate: bool = False
+    # real-driver settings (acquisition/drivers/gopro.py, docs/devices.md)
+    serial: str = ""  # USB: the address is 172.2X.1YZ.51 from the serial's last 3 digits
+    port: int = 8080
+    connection: str = "usb"  # "usb" (take wired control) or "wifi" (10.5.5.9)
+    photo_preset: int = 65536  # Open GoPro preset id loaded for stills; -1 keeps the camera's
+    shutter_latency_calibrated: bool = False  # set when the two numbers above were measured
+    download_timeout_s: float = 60.0
+    ready_timeout_s: float = 20.0  # wait for System Busy / Encoding to clear
+    capture_timeout_s: float = 20.0  # shutter -> new file in the media list
+    poll_s: float = 0.1
+    keep_alive_s: float = 30.0  # the spec asks for one at least every 120 s; 0 = off
+    set_clock: bool = True  # set the camera clock from the host when connecting
+    keep_copies_in: str = ""  # also save every downloaded file in this folder
+
+
+@dataclass
+class MyoConfig:
+    name: str = "myo"
+    address: str = ""  # BLE address; empty = first MYO found
+    emg_mode: str = "raw"  # raw | filtered
+    latency_ms: float = 37.0  # transport latency floor (sample -> earliest receipt)
+    queue_size: int = 4096
+    connect_timeout_s: float = 15.0
+    simulate: bool = False
+    # real-driver settings (acquisition/drivers/myo.py, docs/devices.md)
+    device_name: str = ""  # scan for this advertised name when address is empty
+    scan_timeout_s: float = 8.0
+    imu: bool = True
+    never_sleep: bool = True
+    vibrate_on_connect: bool = False
+    reconnect: bool = True
+    reconnect_backoff_s: float = 0.2  # first retry delay; doubles up to reconnect_max_backoff_s
+    reconnect_max_backoff_s: float = 5.0
+    reconnect_give_up_s: float = 120.0  # then the driver reports an error
+
+
+@dataclass
+class RecorderSettings:
+    flush_interval_s: float = 1.0
+    chunk_size: int = 1 << 20
+    compression: str = "zstd"
+    status_interval_s: float = 0.5
+    sync_flash: bool = True
+    flash_s: float = 0.1
+    cue: bool = True
+    warmup_packets: int = 32  # EMG packets held at the start so their times come from a fit
+    reserve_mb: float = 8.0  # disk space kept free to close a trial cleanly when the disk fills
+    device_timeout_s: float = 2.0  # a stream silent this long counts as stopped
+
+
+@dataclass
+class SimSettings:
+    """Simulator knobs (used for devices that are simulated)."""
+
+    seed: int = 0
+    eye_width: int = 640
+    eye_height: int = 480
+    eye_fps: float = 30.0
+    eye_latency_ms: float = 40.0
+    eye_drop: float = 0.0
+    eye_loop_frames: int = 0  # >0: pre-encode this many frames and cycle (cheap, for benches)
+    hand_width: int = 1024
+    hand_height: int = 768
+    hand_video_width: int = 320
+    hand_video_height: int = 240
+    hand_video_fps: float = 10.0
+    hand_shutter_latency_ms: float = 450.0
+    hand_time_scale: float = 1.0
+    myo_offset_ms: float = 37.0
+    myo_drift_ppm: float = 50.0
+    myo_jitter_ms: float = 2.0
+    myo_loss: float = 0.01
+
+
+@dataclass
+class DevicesConfig:
+    eye: WebcamConfig = field(default_factory=WebcamConfig)
+    hand: GoProConfig = field(default_factory=GoProConfig)
+    myo: MyoConfig = field(default_factory=MyoConfig)
+    recorder: RecorderSettings = field(default_factory=RecorderSettings)
+    sim: SimSettings = field(default_factory=SimSettings)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_SECTIONS = {"eye": WebcamConfig, "hand": GoProConfig, "myo": MyoConfig,
+             "recorder": RecorderSettings, "sim": SimSettings}
+
+
+def _build(cls, table: dict[str, Any], where: str):
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    kw = {}
+    for k, v in table.items():
+        default = getattr(cls(), k)
+        if isinstance(default, bool) and not isinstance(v, bool):
+            raise ValueError(f"{where}.{k} must be true or false, got {v!r}")
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ValueError(f"{where}.{k} must be a number, got {v!r}")
+            v = type(default)(v)
+        if isinstance(default, str):
+            v = str(v)
+        kw[k] = v
+    return cls(**kw)
+
+
+def config_from_dict(d: dict[str, Any], where: str = "devices config") -> DevicesConfig:
+    unknown = sorted(set(d) - set(_SECTIONS))
+    if unknown:
+        raise ValueError(f"{where}: unknown table(s) [{'], ['.join(unknown)}]; "
+                         f"expected [{'], ['.join(_SECTIONS)}]")
+    return DevicesConfig(**{k: _build(cls, d.get(k, {}), f"{where} [{k}]") for k, cls in _SECTIONS.items()})
+
+
+def load_config(path: str | Path | None) -> DevicesConfig:
+    """Read a devices TOML file (None: all defaults). Errors name the file and the key."""
+    if path is None:
+        return DevicesConfig()
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: devices file not found (see docs/acquisition.md for an example)")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from exc
+    return config_from_dict(data, str(path))

@@ -1,0 +1,240 @@
+"""The trial file: one MCAP per trial, as DESIGN.md "Recording files" says.
+
+Images are ``foxglove.CompressedImage`` (protobuf, so Foxglove's Image panel shows them),
+written with the JPEG bytes exactly as the camera sent them. EMG, IMU and events are JSON
+with JSON Schemas, so any MCAP reader can decode them without our code. Chunks are zstd,
+the summary has every index, and the writer finishes its chunk and flushes the file every
+``flush_interval_s`` so a killed recorder loses at most that much (``recover`` rebuilds
+the index from the complete chunks).
+
+Timestamps: ``log_time`` = corrected host-monotonic time mapped to UTC ns through the
+session's :class:`ClockAnchor`; ``publish_time`` = the raw host receipt time on the same
+UTC axis.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.writer import CompressionType, IndexType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+EYE_IMAGE, EYE_STILL, HAND_STILL = "/eye/image", "/eye/still", "/hand/still"
+MYO_EMG, MYO_IMU, EVENTS = "/myo/emg", "/myo/imu", "/events"
+IMAGE_TOPICS = (EYE_IMAGE, EYE_STILL, HAND_STILL)
+JSON_TOPICS = (MYO_EMG, MYO_IMU, EVENTS)
+LIBRARY = "graspkit-recorder/0.1"
+
+EMG_SCHEMA = {
+    "title": "graspkit.MyoEmg",
+    "description": "One MYO EMG notification: 2 consecutive samples x 8 channels (int8, raw). "
+    "log_time is the corrected time of the first sample; the second is 1/sample_rate_hz later.",
+    "type": "object",
+    "properties": {
+        "seq": {"type": "integer", "description": "packet index in this trial (gaps = lost packets)"},
+        "characteristic": {"type": "integer", "minimum": 0, "maximum": 3},
+        "samples": {"type": "array", "minItems": 2, "maxItems": 2,
+                    "items": {"type": "array", "minItems": 8, "maxItems": 8,
+                              "items": {"type": "integer", "minimum": -128, "maximum": 127}}},
+        "sample_rate_hz": {"type": "number"},
+    },
+    "required": ["seq", "characteristic", "samples", "sample_rate_hz"],
+}
+IMU_SCHEMA = {
+    "title": "graspkit.MyoImu",
+    "description": "One MYO IMU sample, scaled as the MYO protocol says.",
+    "type": "object",
+    "properties": {
+        "seq": {"type": "integer"},
+        "quaternion": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+                       "description": "w, x, y, z"},
+        "accel_g": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        "gyro_dps": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+    },
+    "required": ["seq", "quaternion", "accel_g", "gyro_dps"],
+}
+EVENT_SCHEMA = {
+    "title": "graspkit.Event",
+    "description": "Trial events: static_capture, trial_start, cue, sync_flash, marker, "
+    "grasp_done, trial_stop, gap, device_lost, error.",
+    "type": "object",
+    "properties": {
+        "type": {"type": "string"},
+        "stream": {"type": "string"},
+        "detail": {"type": "string"},
+        "missing": {"type": "integer", "description": "items lost in a gap"},
+        "after_seq": {"type": "integer"},
+    },
+    "required": ["type"],
+}
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _field_bytes(field_no: int, payload: bytes) -> bytes:
+    return _varint((field_no << 3) | 2) + _varint(len(payload)) + payload
+
+
+def compressed_image_parts(stamp_ns: int, frame_id: str, data_len: int, fmt: str) -> tuple[bytes, bytes]:
+    """The wire bytes before and after the image data of a ``foxglove.CompressedImage``."""
+    sec, nanos = divmod(int(stamp_ns), 1_000_000_000)
+    ts = (b"\x08" + _varint(sec) if sec else b"") + (b"\x10" + _varint(nanos) if nanos else b"")
+    head = _field_bytes(1, ts)
+    if data_len:
+        head += _varint((2 << 3) | 2) + _varint(data_len)
+    tail = (_field_bytes(3, fmt.encode()) if fmt else b"") + (
+        _field_bytes(4, frame_id.encode()) if frame_id else b"")
+    return head, tail
+
+
+def encode_compressed_image(stamp_ns: int, frame_id: str, data: bytes, fmt: str) -> bytes:
+    """``foxglove.CompressedImage`` wire bytes, built by hand around the JPEG.
+
+    Same bytes as ``CompressedImage(...).SerializeToString()`` (fields in number order:
+    1 timestamp {1 seconds, 2 nanos}, 2 data, 3 format, 4 frame_id), without building a
+    protobuf object around a 300 kB frame.
+    """
+    head, tail = compressed_image_parts(stamp_ns, frame_id, len(data), fmt)
+    return b"".join((head, data, tail))
+
+
+@dataclass(frozen=True)
+class ClockAnchor:
+    """Maps the host's monotonic clock to UTC: taken once per session."""
+
+    wall_ns0: int
+    mono_ns0: int
+
+    @classmethod
+    def now(cls) -> ClockAnchor:
+        return cls(time.time_ns(), time.monotonic_ns())
+
+    def to_utc(self, mono_ns: float) -> int:
+        return int(self.wall_ns0 + (mono_ns - self.mono_ns0))
+
+
+class TrialWriter:
+    """Writes one trial's MCAP file; counts bytes and the time spent writing (for benches)."""
+
+    def __init__(self, path: str | Path, anchor: ClockAnchor, *, chunk_size: int = 1 << 20,
+                 flush_interval_s: float = 1.0, compression: str = "zstd"):
+        self.path = Path(path)
+        self.anchor = anchor
+        self.flush_interval_s = flush_interval_s
+        self._f = open(self.path, "wb")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self._w = Writer(self._f, chunk_size=chunk_size, compression=comp, index_types=IndexType.ALL)
+        self._w.start(profile="", library=LIBRARY)
+        fds = build_file_descriptor_set(CompressedImage).SerializeToString()
+        img_schema = self._w.register_schema("foxglove.CompressedImage", "protobuf", fds)
+        self.channels: dict[str, int] = {}
+        for topic in IMAGE_TOPICS:
+            self.channels[topic] = self._w.register_channel(topic, "protobuf", img_schema)
+        for topic, schema in ((MYO_EMG, EMG_SCHEMA), (MYO_IMU, IMU_SCHEMA), (EVENTS, EVENT_SCHEMA)):
+            sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            self.channels[topic] = self._w.register_channel(topic, "json", sid)
+        self.counts = dict.fromkeys(self.channels, 0)
+        self.bytes_in = 0
+        self.busy_s = 0.0  # wall time inside the write calls (other threads included)
+        self.busy_cpu_s = 0.0  # this thread's CPU time inside them
+        self.busy_by: dict[str, float] = {}
+        self._buf = bytearray(1 << 19)
+        self._last_flush = time.monotonic()
+        self._closed = False
+
+    def _busy(self, t0: float, c0: float, kind: str = "other") -> None:
+        c = time.thread_time() - c0
+        self.busy_s += time.perf_counter() - t0
+        self.busy_cpu_s += c
+        self.busy_by[kind] = self.busy_by.get(kind, 0.0) + c
+
+    # -- messages -----------------------------------------------------------------------
+    def _add(self, topic: str, log_mono: float, pub_mono: float, data: bytes, seq: int = 0) -> None:
+        self._w.add_message(self.channels[topic], self.anchor.to_utc(log_mono), data,
+                            self.anchor.to_utc(pub_mono), sequence=int(seq) & 0xFFFFFFFF)
+        self.counts[topic] += 1
+        self.bytes_in += len(data)
+
+    def image(self, topic: str, jpeg: bytes, log_mono: float, pub_mono: float, *, frame_id: str,
+              fmt: str = "jpeg", seq: int = 0) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        head, tail = compressed_image_parts(self.anchor.to_utc(log_mono), frame_id, len(jpeg), fmt)
+        n = len(head) + len(jpeg) + len(tail)
+        if len(self._buf) < n:
+            self._buf = bytearray(max(n, 2 * len(self._buf)))
+        buf = self._buf  # reused: a fresh 300 kB buffer per frame costs page faults
+        buf[: len(head)] = head
+        buf[len(head): len(head) + len(jpeg)] = jpeg
+        buf[n - len(tail): n] = tail
+        with memoryview(buf) as mv:
+            self._add(topic, log_mono, pub_mono, mv[:n], seq)
+        self._busy(t0, c0, "image")
+
+    def json(self, topic: str, obj: dict[str, Any], log_mono: float, pub_mono: float, seq: int = 0) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        self._add(topic, log_mono, pub_mono, json.dumps(obj, separators=(",", ":")).encode(), seq)
+        self._busy(t0, c0, "json")
+
+    def json_text(self, topic: str, text: str, log_mono: float, pub_mono: float, seq: int = 0) -> None:
+        """A JSON message already formatted by the caller (the hot EMG/IMU path)."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        self._add(topic, log_mono, pub_mono, text.encode(), seq)
+        self._busy(t0, c0, "json")
+
+    def event(self, type_: str, mono_ns: float, **fields: Any) -> None:
+        self.json(EVENTS, {"type": type_, **fields}, mono_ns, mono_ns)
+
+    def metadata(self, name: str, data: dict[str, Any]) -> None:
+        self._w.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
+    def attachment(self, name: str, media_type: str, data: bytes, start_mono: float) -> None:
+        t = self.anchor.to_utc(start_mono)
+        self._w.add_attachment(create_time=t, log_time=t, name=name, media_type=media_type, data=data)
+
+    # -- durability ---------------------------------------------------------------------
+    def maybe_flush(self) -> bool:
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+            return True
+        return False
+
+    def flush(self) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        self._w.flush()
+        self._last_flush = time.monotonic()
+        self._busy(t0, c0, "flush")
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            t0, c0 = time.perf_counter(), time.thread_time()
+            self._w.finish()
+            self._f.flush()
+            self._busy(t0, c0, "close")
+        finally:
+            self._f.close()
+
+    def abandon(self) -> None:
+        """Close the file without a summary (after a write error): ``recover`` makes it valid."""
+        self._closed = True
+        try:
+            self._f.close()
+        except OSError:
+            pass

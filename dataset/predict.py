@@ -1,0 +1,122 @@
+"""Grasp probabilities for new images from a trained run.
+
+``predict(run_dir, images)`` loads the run's checkpoint on the CPU (``map_location``,
+so a model trained on a GPU works on a laptop), preprocesses each image exactly as the
+trainer did (:func:`dataset.shard_reader.preprocess`) and returns, per image, P(grasp is
+the best one) = softmax of the log-worths and the ranked list of grasps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import plackett_luce as pl
+from .shard_reader import decode_image, preprocess, read_image_file
+from .taxonomy import Taxonomy
+
+CHECKPOINT_FORMAT = "graspkit.checkpoint"
+
+
+def checkpoint_path(run: str | Path, which: str = "best") -> Path:
+    """``RUN`` (a run folder) or a ``.pt`` file -> the checkpoint file."""
+    run = Path(run)
+    if run.is_file():
+        return run
+    if not run.is_dir():
+        raise FileNotFoundError(f"run {run} not found: pass the --out folder of `graspkit train`")
+    path = run / f"{which}.pt"
+    if not path.is_file():
+        other = [p.name for p in run.glob("*.pt")]
+        raise FileNotFoundError(f"{path} not found (checkpoints in {run}: {other or 'none'}); "
+                                f"has the run finished an epoch?")
+    return path
+
+
+def read_checkpoint(path: str | Path, device="cpu") -> dict:
+    import torch
+
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=False)
+    except Exception as exc:
+        raise ValueError(f"{path} is not a readable checkpoint ({exc})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a graspkit checkpoint (no format={CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+def load_checkpoint(run: str | Path, which: str = "best", device: str = "cpu"):
+    """(model in eval mode on ``device``, checkpoint dict)."""
+    from .models import build_model
+
+    ckpt = read_checkpoint(checkpoint_path(run, which), device="cpu")
+    spec = ckpt["model_spec"]
+    model = build_model(spec["backbone"], spec["n"], head=spec["head"], weights="none")
+    model.load_state_dict(ckpt["model"])
+    model.to(device).eval()
+    return model, ckpt
+
+
+def predict(
+    run_dir: str | Path,
+    images,
+    *,
+    checkpoint: str = "best",
+    device: str = "cpu",
+    batch_size: int = 32,
+) -> list[dict]:
+    """Per image: ``{"image", "probabilities": {grasp_id: p}, "ranking": [grasp ids],
+    "ranking_names": [...], "scores": [...]}``.
+
+    ``images``: paths to image files, encoded bytes, or RGB uint8 arrays (H, W, 3).
+    """
+    import torch
+
+    model, ckpt = load_checkpoint(run_dir, which=checkpoint, device=device)
+    tax = Taxonomy.from_dict(ckpt["taxonomy"])
+    size = int(ckpt["config"]["image_size"])
+    items = list(images)
+    if not items:
+        raise ValueError("no images given")
+    names, arrays = [], []
+    for i, im in enumerate(items):
+        if isinstance(im, (str, Path)):
+            names.append(str(im))
+            arrays.append(read_image_file(im))
+        elif isinstance(im, (bytes, bytearray)):
+            names.append(f"image {i}")
+            arrays.append(decode_image(bytes(im), what=f"image {i}"))
+        else:
+            a = np.asarray(im)
+            if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
+                raise ValueError(f"image {i}: arrays must be RGB uint8 (H, W, 3), got {a.shape} {a.dtype}")
+            names.append(f"image {i}")
+            arrays.append(a)
+    scores = []
+    with torch.no_grad():
+        for s in range(0, len(arrays), batch_size):
+            x = torch.from_numpy(np.stack([preprocess(a, size) for a in arrays[s : s + batch_size]]))
+            scores.append(model(x.to(device)).float().cpu().numpy())
+    S = np.concatenate(scores).astype(np.float64)
+    probs = pl.top1_probabilities(S)
+    out = []
+    for name, sc, p in zip(names, S, probs, strict=True):
+        order = np.argsort(-sc, kind="stable")
+        out.append({
+            "image": name,
+            "probabilities": {tax.ids[g]: float(p[g]) for g in range(tax.n)},
+            "ranking": [tax.ids[g] for g in order],
+            "ranking_names": [tax.names[g] for g in order],
+            "scores": [float(v) for v in sc],
+        })
+    return out
+
+
+def format_predictions(results: list[dict], taxonomy_names: dict[str, str] | None = None) -> str:
+    lines = []
+    for r in results:
+        lines.append(r["image"])
+        for rank, (gid, name) in enumerate(zip(r["ranking"], r["ranking_names"], strict=True), 1):
+            lines.append(f"  {rank}. {name:<22} {100 * r['probabilities'][gid]:6.2f} %")
+    return "\n".join(lines)

@@ -1,0 +1,76 @@
+"""`graspkit record`: static capture then trial, one MCAP per trial (or a scripted session)."""
+
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("record", help="record trials (static capture + approach) to MCAP",
+                       description="Record one object/orientation (or a scripted session with --plan) "
+                       "from the eye webcam, the hand GoPro and the MYO armband.")
+    p.add_argument("--session", required=True, help="session id, e.g. S1")
+    p.add_argument("--object", help="object id, e.g. mug")
+    p.add_argument("--orientation", help="orientation, e.g. h090_v000")
+    p.add_argument("--plan", help="a text file of 'object orientation [repeats]' lines: a whole session")
+    p.add_argument("--out", required=True, help="root folder; files go to OUT/SESSION/")
+    p.add_argument("--config", help="devices TOML file (docs/acquisition.md)")
+    p.add_argument("--simulate", nargs="?", const="all", default="",
+                   help="simulate all devices, or a comma list of eye,hand,myo")
+    p.add_argument("--duration", type=float, help="trial length in seconds: run unattended, no prompts")
+    p.add_argument("--trial", type=int, help="trial number (default: next free)")
+    p.add_argument("--participant", help="participant id for session.json")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+    p.set_defaults(func=_run)
+
+
+def _parse_plan(path: str) -> list[tuple[str, str, int]]:
+    from pathlib import Path
+
+    items = []
+    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split()
+        if len(parts) not in (2, 3):
+            raise ValueError(f"{path}:{n}: expected 'object orientation [repeats]', got {line!r}")
+        items.append((parts[0], parts[1], int(parts[2]) if len(parts) == 3 else 1))
+    if not items:
+        raise ValueError(f"{path}: the plan has no trials")
+    return items
+
+
+def _run(args) -> int:
+    import sys
+
+    from acquisition.config import load_config
+    from acquisition.devices.base import DeviceError
+    from acquisition.factory import open_devices
+    from acquisition.recorder import RecordingError, record_session, record_trial
+    from graspkit.cli import CLIError
+
+    if args.plan is None and (args.object is None or args.orientation is None):
+        raise CLIError("give --object and --orientation, or --plan FILE for a scripted session")
+    sim: bool | set[str] = True if args.simulate == "all" else (
+        {s.strip() for s in args.simulate.split(",") if s.strip()} if args.simulate else False)
+    config = load_config(args.config)
+    try:
+        if args.plan:
+            paths = record_session(args.out, args.session, _parse_plan(args.plan), config, args.duration,
+                                   progress=not args.quiet, simulate=sim, participant=args.participant)
+            for p in paths:
+                print(p)
+            return 0
+        with open_devices(config, sim) as devices:
+            r = record_trial(devices, args.out, args.session, args.object, args.orientation, config=config,
+                             duration_s=args.duration, trial=args.trial, progress=not args.quiet,
+                             participant=args.participant)
+        print(r.path)
+        lost = ", ".join(f"{k} {v}" for k, v in r.gaps.items() if v)
+        print(f"{r.status}: {r.duration_s:.1f} s, " + ", ".join(f"{t} {c}" for t, c in r.counts.items())
+              + (f"; gaps: {lost}" if lost else ""), file=sys.stderr)
+        return 0
+    except DeviceError as exc:
+        raise CLIError(f"{exc}. Check the device (or use --simulate) and try again") from exc
+    except RecordingError as exc:
+        print(f"graspkit record: {exc}", file=sys.stderr)
+        return 1

@@ -1,0 +1,141 @@
+"""Clock correction and gap detection on exact, seeded simulator traces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from acquisition.sim.myo import MyoSimParams, simulate_myo
+from acquisition.sync import ClockModel, OnlineClock, fit_stream, flash_offset_ns, frame_drops
+
+
+def _received(tr):
+    rec = ~tr.emg_lost
+    return rec, tr.emg_receipt_ns[rec], tr.emg_char[rec], tr.emg_true_ns[rec]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_offline_fit_finds_every_lost_packet_and_corrects_times(seed):
+    p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.02, loss_run=0.6)
+    tr = simulate_myo(30, p, seed=seed, t0_ns=5 * 10**12)
+    rec, r, ch, true = _received(tr)
+    model, idx, gaps = fit_stream("emg", r, 100.0, phase=ch, modulus=4, latency_ns=37e6)
+    packets = np.flatnonzero(rec)
+    assert np.array_equal(idx, packets - packets[0])  # every packet at its true index
+    lost_between = int(tr.emg_lost[packets[0]:packets[-1]].sum())
+    assert lost_between > 0 and model.n_lost == lost_between
+    # runs of four or more (invisible to the characteristic round-robin) were injected too
+    runs = np.diff(packets)
+    assert (runs > 4).any()
+    err = model.time_of(idx) - true[:, 1]
+    assert np.median(np.abs(err)) < 0.5e6 and np.percentile(np.abs(err), 99) < 2e6
+    assert abs(model.drift_ppm - 50) < 20
+
+
+def test_online_clock_matches_offline_indices():
+    tr = simulate_myo(20, MyoSimParams(loss=0.02, loss_run=0.5), seed=7, t0_ns=10**12)
+    rec, r, ch, true = _received(tr)
+    oc = OnlineClock("emg", 100.0, modulus=4, latency_ns=37e6)
+    got = [oc.add(int(t), phase=int(c))[0] for t, c in zip(r, ch, strict=True)]
+    packets = np.flatnonzero(rec)
+    assert got == list(packets - packets[0])
+    model, idx = oc.final_model()
+    err = model.time_of(idx) - true[:, 1]
+    assert np.median(np.abs(err)) < 0.5e6
+
+
+def test_clock_model_round_trips_through_metadata():
+    tr = simulate_myo(5, MyoSimParams(), seed=1)
+    _rec, r, ch, _ = _received(tr)
+    m, _, _ = fit_stream("emg", r, 100.0, phase=ch, modulus=4, latency_ns=37e6)
+    md = m.to_metadata()
+    assert all(isinstance(v, str) for v in md.values())
+    back = ClockModel.from_metadata(md)
+    assert back.n_lost == m.n_lost and len(back.segments) == len(m.segments)
+    assert np.allclose(back.time_of([0, 10, 400]), m.time_of([0, 10, 400]), atol=1e3)
+
+
+def test_segments_break_at_long_gaps():
+    t = np.concatenate([np.arange(100) * 10e6, 5e9 + np.arange(100) * 10e6]).astype(np.int64)
+    m, idx, gaps = fit_stream("x", t, 100.0)
+    assert len(m.segments) == 2
+    assert [g.kind for g in gaps] == ["segment_break"]
+    assert gaps[0].missing == 400
+
+
+def test_frame_drops_from_counter_and_from_time():
+    seq = np.array([0, 1, 2, 5, 6, 9])
+    t = (seq * 33.3e6).astype(np.int64)
+    by_seq = frame_drops(t, 30.0, seq)
+    assert [(g.after_index, g.missing) for g in by_seq] == [(2, 2), (6, 2)]
+    by_time = frame_drops(t, 30.0)
+    assert [g.missing for g in by_time] == [2, 2]
+
+
+def test_flash_offset():
+    t = np.arange(60) * 33e6
+    b = np.full(60, 50.0)
+    b[31:34] = 230
+    off = flash_offset_ns(t, b, event_ns=t[30] - 20e6)
+    assert off == pytest.approx(t[31] - (t[30] - 20e6))
+    assert flash_offset_ns(t, np.full(60, 50.0), t[30]) is None
+
+
+@pytest.mark.parametrize("stamp", [0, 5, 1_797_105_405_959_668_068, 3 * 10**9])
+@pytest.mark.parametrize("data", [b"", b"\xff\xd8" + bytes(range(256)) * 300])
+def test_hand_built_compressed_image_matches_protobuf(stamp, data):
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from acquisition.mcap_io import encode_compressed_image
+
+    ref = CompressedImage(frame_id="eye", data=data, format="jpeg")
+    ref.timestamp.FromNanoseconds(stamp)
+    got = encode_compressed_image(stamp, "eye", data, "jpeg")
+    assert got == ref.SerializeToString()
+    back = CompressedImage.FromString(got)
+    assert back.data == data and back.timestamp.ToNanoseconds() == stamp
+
+
+def _stalled(tr, stalls_s=(0.12, 0.5, 3.0, 7.5, 12.2), stall_ms=(70, 60, 60, 150, 300)):
+    """The host stops reading for a while (a busy machine), then takes the backlog at once."""
+    r = tr.emg_receipt_ns.copy()
+    t0 = int(r[r >= 0].min())
+    for at, ms in zip(stalls_s, stall_ms, strict=True):
+        a, b = t0 + int(at * 1e9), t0 + int(at * 1e9 + ms * 1e6)
+        m = (r >= a) & (r < b)
+        r[m] = b + np.arange(m.sum()) * 20_000  # all delivered together when the host wakes up
+    return r
+
+
+def test_a_late_burst_is_not_mistaken_for_lost_packets():
+    tr = simulate_myo(15, MyoSimParams(loss=0.01), seed=4, t0_ns=10**12)
+    r_all = _stalled(tr)
+    rec = ~tr.emg_lost
+    r, ch = r_all[rec], tr.emg_char[rec]
+    packets = np.flatnonzero(rec)
+    want = packets - packets[0]
+    oc = OnlineClock("emg", 100.0, modulus=4, latency_ns=37e6)
+    for t, c in zip(r, ch, strict=True):
+        oc.add(int(t), phase=int(c))
+    got = np.array([oc.index_at(i) for i in range(r.size)])
+    assert np.array_equal(got, want)
+    assert oc.revisions > 0  # the stalls did look like lost runs at first
+    assert oc.n_lost == int(tr.emg_lost[packets[0]:packets[-1]].sum())
+    model, idx, _g = fit_stream("emg", r, 100.0, phase=ch, modulus=4)
+    assert np.array_equal(idx, want)
+
+
+def test_imu_losses_from_time_alone():
+    """The IMU has no sequence information: its losses are found from time only."""
+    tr = simulate_myo(60, MyoSimParams(loss=0.01), seed=1, t0_ns=10**12)
+    rec = ~tr.imu_lost
+    r = tr.imu_receipt_ns[rec]
+    packets = np.flatnonzero(rec)
+    oc = OnlineClock("imu", 50.0, latency_ns=37e6)
+    for t in r:
+        oc.add(int(t))
+    got = np.array([oc.index_at(i) for i in range(r.size)])
+    assert np.mean(got == packets - packets[0]) > 0.99
+    assert oc.n_lost == int(tr.imu_lost[packets[0]:packets[-1]].sum()) > 0
+    err = np.array([oc.time_of(i) for i in got]) - tr.imu_true_ns[rec]
+    assert np.median(np.abs(err)) < 1e6
