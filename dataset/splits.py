@@ -86,7 +86,7 @@ def assign_splits_stratified(
         local = [0, 0, 0]
         members = sorted(by_stratum[stratum], key=lambda g: (stable_hash("split", seed, g), g))
         for i, g in enumerate(members):
-            def key(k: int, i: int = i) -> tuple[float, float]:
+            def key(k: int, i: int = i, local: list[int] = local) -> tuple[float, float]:
                 n_global = sum(total) + 1
                 return (fracs[k] * (i + 1) - local[k], fracs[k] * n_global - total[k])
 
