@@ -8,6 +8,7 @@ columns with zstd: as fast as pyarrow's defaults, and smaller.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import tempfile
@@ -44,25 +45,30 @@ def writer_options(schema: pa.Schema = SAMPLE_SCHEMA) -> dict:
     }
 
 
-def write_table_atomic(table: pa.Table, path: str | Path, *, fsync: bool = True) -> int:
-    """Write ``table`` to ``path`` via a temp file + ``os.replace``; returns the file size."""
+@contextlib.contextmanager
+def atomic_open(path: str | Path, *, fsync: bool = False):
+    """A binary file that appears at ``path`` whole when the block ends, or not at all."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            pq.write_table(table, f, **writer_options(table.schema))
+            yield f
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
-    return path.stat().st_size
+
+
+def write_table_atomic(table: pa.Table, path: str | Path, *, fsync: bool = True) -> int:
+    """Write ``table`` to ``path`` via a temp file + ``os.replace``; returns the file size."""
+    with atomic_open(path, fsync=fsync) as f:
+        pq.write_table(table, f, **writer_options(table.schema))
+    return Path(path).stat().st_size
 
 
 class AtomicShardWriter:
@@ -137,19 +143,8 @@ class AtomicShardWriter:
 
 def write_bytes_atomic(data: bytes, path: str | Path) -> None:
     """Small text/JSON files (state, records, info.json, README.md) the same way."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_open(path) as f:
+        f.write(data)
 
 
 def remove_stale_temps(folder: str | Path) -> int:

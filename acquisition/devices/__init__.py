@@ -8,12 +8,14 @@ from .base import (
     Frame,
     FrameSource,
     ImuPacket,
+    ReaderThread,
     Still,
     StillSource,
     VideoClip,
 )
 
 __all__ = [
+    "ReaderThread",
     "BiosignalSource",
     "Device",
     "DeviceError",

@@ -12,6 +12,7 @@ simulated device and a real driver are interchangeable.
 from __future__ import annotations
 
 import abc
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -135,6 +136,41 @@ class Device(abc.ABC):
 
     def stats(self) -> DeviceStats:
         return DeviceStats()
+
+
+class ReaderThread:
+    """One background reader thread per device: started by ``connect``, stopped by ``close``.
+
+    The subclass provides ``_run`` (the loop, which returns once ``self._stop`` is set) and
+    sets ``self.error`` when the device fails; ``t0_ns`` is the host time reading began.
+    """
+
+    _thread: threading.Thread | None = None
+    error: str | None = None
+    t0_ns: int = 0
+
+    def _start_reader(self) -> bool:
+        """Start the loop; False when it is already running."""
+        if self._thread is not None:
+            return False
+        if not hasattr(self, "_stop"):
+            self._stop = threading.Event()
+        self._stop.clear()
+        self.t0_ns = host_now_ns()
+        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
+        self._thread.start()
+        return True
+
+    def _stop_reader(self, timeout: float = 2.0) -> None:
+        if hasattr(self, "_stop"):
+            self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+        self._thread = None
+
+    @property
+    def is_connected(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and self.error is None
 
 
 class FrameSource(Device):

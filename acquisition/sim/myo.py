@@ -25,6 +25,7 @@ from acquisition.devices.base import (
     DeviceStats,
     EmgPacket,
     ImuPacket,
+    ReaderThread,
     host_now_ns,
 )
 from acquisition.drivers import myo_protocol as mp
@@ -136,7 +137,7 @@ def simulate_myo(duration_s: float, params: MyoSimParams | None = None, seed: in
                     emg_lost, imu_bytes, imu_true.astype(np.int64), imu_receipt, imu_lost, p)
 
 
-class SimMyo(BiosignalSource):
+class SimMyo(ReaderThread, BiosignalSource):
     """A MYO in software: replays :func:`simulate_myo` in real time through the wire format.
 
     ``truth()`` gives the true host time of every generated EMG sample (by packet index)
@@ -161,22 +162,10 @@ class SimMyo(BiosignalSource):
 
     # -- Device -------------------------------------------------------------------------
     def connect(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self.t0_ns = host_now_ns()
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
-        self._thread.start()
+        self._start_reader()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
-        self._thread = None
-
-    @property
-    def is_connected(self) -> bool:
-        return self._thread is not None and self._thread.is_alive() and self.error is None
+        self._stop_reader()
 
     def info(self) -> dict[str, str]:
         p = self.params

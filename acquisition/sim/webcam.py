@@ -17,11 +17,18 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
-from acquisition.devices.base import DeviceError, DeviceStats, Frame, FrameSource, host_now_ns
+from acquisition.devices.base import (
+    DeviceError,
+    DeviceStats,
+    Frame,
+    FrameSource,
+    ReaderThread,
+    host_now_ns,
+)
 from acquisition.sim.scenes import Scene, SceneFactory, flashed, moving_pattern
 
 
-class SimWebcam(FrameSource):
+class SimWebcam(ReaderThread, FrameSource):
     def __init__(self, name: str = "eye", size: tuple[int, int] = (640, 480), fps: float = 30.0,
                  scene: Scene | None = None, jpeg_quality: int = 85, latency_ms: float = 40.0,
                  jitter_ms: float = 1.5, drop: Iterable[int] | float = (), loop_frames: int | None = None,
@@ -98,22 +105,12 @@ class SimWebcam(FrameSource):
             raise DeviceError(f"{self.name}: simulated webcam refused to open (fail_on_connect)")
         if self._thread is not None:
             return
-        self._stop.clear()
         if self.loop_frames and not self._cache:
             self._jpeg(0.0, 0, False)
-        self.t0_ns = host_now_ns()
-        self._thread = threading.Thread(target=self._run, name=f"{self.name}-reader", daemon=True)
-        self._thread.start()
+        self._start_reader()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
-        self._thread = None
-
-    @property
-    def is_connected(self) -> bool:
-        return self._thread is not None and self._thread.is_alive() and self.error is None
+        self._stop_reader()
 
     def info(self) -> dict[str, str]:
         return {"name": self.name, "class": type(self).__name__, "model": "UVC webcam (simulated)",
