@@ -10,6 +10,7 @@ bounding boxes and the labellers' top grasps.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -133,15 +134,20 @@ def render_preview(
     n: int = 24,
     cols: int = 6,
     tile: int = 224,
+    per_photo: int = 2,
 ) -> Path:
-    """A contact sheet of the first ``n`` images (of one split or all) with boxes and top grasps."""
+    """A contact sheet of ``n`` images (of one split or all) with boxes and top grasps.
+
+    At most ``per_photo`` augmented copies of each source photo are shown, so the sheet
+    shows many objects rather than ten copies of the first one."""
     import cv2
 
     info = open_info(root)
     tax = taxonomy_of(info)
     cells = []
-    cols_needed = ["sample_id", "split", "object_id", "image", "bbox_x_min", "bbox_y_min",
-                   "bbox_x_max", "bbox_y_max", "rankings"]
+    cols_needed = ["sample_id", "source_image_id", "split", "object_id", "image", "bbox_x_min",
+                   "bbox_y_min", "bbox_x_max", "bbox_y_max", "rankings"]
+    shown: Counter = Counter()
     for s, paths in shard_files(root, split).items():
         per_split = max(1, n // max(1, len(shard_files(root, split)))) if split is None else n
         taken = 0
@@ -151,6 +157,9 @@ def render_preview(
                 for i in range(batch.num_rows):
                     if taken >= per_split:
                         break
+                    if shown[d["source_image_id"][i]] >= per_photo:
+                        continue
+                    shown[d["source_image_id"][i]] += 1
                     data = np.frombuffer(d["image"][i]["bytes"], np.uint8)
                     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
                     if img is None:

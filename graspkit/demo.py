@@ -171,7 +171,9 @@ def stage_label(ctx: DemoContext) -> StageResult:
     db = cfg.out / "labels.sqlite"
     for stale in (db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")):
         stale.unlink(missing_ok=True)
-    taxonomy, _password = init_study(db)
+    taxonomy, password = init_study(db)
+    if password:  # kept for `graspkit label serve --demo`, whose admin page asks for it
+        (cfg.out / "labels-admin-password.txt").write_text(password + "\n")
     report = import_images(db, ctx.state["recordings"])
     if report.total == 0:
         raise DemoFailure(f"no eye-view photo could be imported: {report.summary()}")
@@ -233,7 +235,8 @@ def stage_label(ctx: DemoContext) -> StageResult:
         "labellers' consensus AO vs true ranking": _round(np.mean(aos)),
         "chance AO": _round(average_overlap_chance(taxonomy.n)),
     }
-    return StageResult("label", 0.0, summary, [str(db), str(out)])
+    files = [str(db), str(out), str(cfg.out / "labels-admin-password.txt")]
+    return StageResult("label", 0.0, summary, files)
 
 
 def stage_dataset(ctx: DemoContext) -> StageResult:
@@ -392,7 +395,7 @@ def next_commands(cfg: DemoConfig) -> list[str]:
     mcap = str(first[0]) if first else str(out / "recordings")
     return [
         f"graspkit inspect {mcap}    # then open the same file in Foxglove (Image panel: /eye/image)",
-        f"graspkit label serve --demo {out}    # try the labelling app on the demo's photos",
+        f"graspkit label serve --demo {out}    # the labelling app on the demo photos; admin password: {out / 'labels-admin-password.txt'}",
         f"graspkit dataset inspect {out / 'dataset'} --preview {out / 'preview.png'}",
         f"graspkit evaluate {out / 'run'} --split test",
         f"graspkit predict {out / 'run'} {out / 'example_hand_still.jpg'}",

@@ -553,10 +553,24 @@ async def scan_myos(timeout: float = 5.0, scanner: Any = None) -> list[MyoScanRe
     return out
 
 
+def _run_coroutine(make_coro, timeout: float):
+    """``asyncio.run`` that also works where this thread already runs an event loop
+    (Jupyter, or a Playwright sync session): the coroutine then gets a loop of its own on
+    a helper thread."""
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return asyncio.run(asyncio.wait_for(make_coro(), timeout))
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="myo-scan") as pool:
+        return pool.submit(lambda: asyncio.run(asyncio.wait_for(make_coro(), timeout))).result()
+
+
 def scan_myos_sync(timeout: float = 5.0, scanner: Any = None) -> list[MyoScanResult]:
     """:func:`scan_myos` from synchronous code; raises DeviceError "no Bluetooth adapter"."""
     try:
-        return asyncio.run(asyncio.wait_for(scan_myos(timeout, scanner), timeout + 5))
+        return _run_coroutine(lambda: scan_myos(timeout, scanner), timeout + 5)
     except Exception as exc:
         if _bluetooth_unavailable(exc):
             raise DeviceError(

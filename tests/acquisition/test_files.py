@@ -80,8 +80,8 @@ def test_sigkill_then_recover(tmp_path):
     assert summary.chunk_indexes and summary.metadata_indexes
 
 
-@pytest.mark.skipif(not SHARED_MCAP.exists(), reason="shared/data/mcap (third-party files) not beside the repo")
 def test_inspect_reads_foreign_files():
+    assert SHARED_MCAP.exists(), f"third-party MCAP files missing at {SHARED_MCAP}; shared/ ships beside the repo"
     rep = inspect_path(SHARED_MCAP)
     assert not rep["errors"], rep["errors"]
     by_name = {Path(f["path"]).name: f for f in rep["files"]}

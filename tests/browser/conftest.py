@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +20,9 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 ADMIN_PASSWORD = "browser-admin-pw"
-DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+# screenshots go to a temp folder; GRASPKIT_UPDATE_SCREENSHOTS=1 refreshes docs/img instead
+DOCS_IMG = (Path(__file__).resolve().parents[2] / "docs" / "img" if os.environ.get("GRASPKIT_UPDATE_SCREENSHOTS")
+            else Path(tempfile.mkdtemp(prefix="graspkit-screens-")))
 
 
 def photo(i: int) -> bytes:

@@ -232,6 +232,27 @@ def test_real_bleak_scan_without_adapter_says_so():
         scan_myos_sync(timeout=0.5)
 
 
+def test_scan_works_inside_a_running_event_loop():
+    """Jupyter and Playwright's sync API keep a loop running in the main thread; a plain
+    asyncio.run() would fail there with 'cannot be called from a running event loop'."""
+    import asyncio
+
+    fake = FakeMyoPeripheral()
+
+    async def inside_a_loop():
+        return scan_myos_sync(timeout=0.2, scanner=fake.scanner())
+
+    # run the loop on a thread of its own: this test must not depend on whether the test
+    # session itself (e.g. the browser tests' Playwright) already runs one here
+    import threading
+
+    found: list = []
+    t = threading.Thread(target=lambda: found.extend(asyncio.run(inside_a_loop())))
+    t.start()
+    t.join(10)
+    assert [r.address for r in found] == [fake.address]
+
+
 # -- scripted receipt times: exact loss accounting ---------------------------------------
 P = 10_000_000  # one EMG notification period (ns)
 
