@@ -234,7 +234,9 @@ def main() -> int:
     for name, rate in noise_rates(800 if args.quick else 2000):
         print(f"{name:44s} {rate:8.0f} img/s")
 
-    copies, rounds = 10, (2 if args.quick else 4)
+    # each timed run must last seconds, not ~0.5 s: short runs measure pool start-up and
+    # the last straggling job, not throughput (4 rounds read 1.1-1.5x, 12 rounds 1.9x)
+    copies, rounds = 10, (4 if args.quick else 12)
     r1, c1 = scaling(n_src, copies, 1, rounds)
     r2, c2 = scaling(n_src, copies, 2, rounds)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

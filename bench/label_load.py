@@ -148,6 +148,42 @@ def pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.array(values) * 1000, q)) if values else float("nan")
 
 
+def serve_in_process(db: Path, instance: Path, threads: int, synchronous: str):
+    """Start the real `graspkit label serve` on a free loopback port; returns (url, stop)."""
+    import socket
+    import subprocess
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "graspkit", "label", "serve", "--db", str(db), "--instance", str(instance),
+         "--host", "127.0.0.1", "--port", str(port), "--threads", str(threads), "--synchronous", synchronous],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            urllib.request.urlopen(base + "/", timeout=1).close()
+            break
+        except OSError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                raise RuntimeError(f"`graspkit label serve` did not come up on {base}") from None
+            time.sleep(0.1)
+
+    def stop() -> None:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+    return base, stop
+
+
 def main(argv=None) -> int:
     import logging
 
@@ -162,14 +198,20 @@ def main(argv=None) -> int:
                     help="mean seconds a labeller looks before each task (people take 5-20 s)")
     ap.add_argument("--synchronous", choices=["FULL", "NORMAL"], default="FULL",
                     help="SQLite synchronous mode (FULL: each commit synced to disk)")
+    ap.add_argument("--server", choices=["process", "thread"], default="process",
+                    help="process (default): `graspkit label serve` in its own process, as deployed; "
+                         "thread: in this process, sharing the GIL with the 50 client threads")
     args = ap.parse_args(argv)
     seconds = min(args.seconds, 60.0)
     base_s = args.baseline_seconds or max(2.0, seconds / 4)
     with tempfile.TemporaryDirectory() as tmp:
         db = make_study(Path(tmp), args.photos)
-        app = create_app({"DATABASE": str(db), "INSTANCE_PATH": str(Path(tmp) / "instance"),
-                          "SQLITE_SYNCHRONOUS": args.synchronous})
-        base, stop = serve_in_thread(app, threads=args.threads)
+        if args.server == "thread":
+            app = create_app({"DATABASE": str(db), "INSTANCE_PATH": str(Path(tmp) / "instance"),
+                              "SQLITE_SYNCHRONOUS": args.synchronous})
+            base, stop = serve_in_thread(app, threads=args.threads)
+        else:
+            base, stop = serve_in_process(db, Path(tmp) / "instance", args.threads, args.synchronous)
         try:
             n = args.labellers
             phases = [("1, no pause", run_phase(base, db, 1, base_s, "base")),
@@ -178,7 +220,7 @@ def main(argv=None) -> int:
         finally:
             stop()
         lost, dup = check_integrity(db, _merge(p for _, p in phases))
-    print(f"\nlabelling app load test: waitress threads={args.threads}, {args.photos} photos, "
+    print(f"\nlabelling app load test: server in a {args.server}, waitress threads={args.threads}, {args.photos} photos, "
           f"{seconds:g} s load phase ({base_s:g} s others), SQLite WAL synchronous={args.synchronous}\n")
     head = f"{'labellers':<18}{'req':>7}{'req/s':>8}{'p50 ms':>8}{'p95 ms':>8}{'p99 ms':>8}{'submit p95':>11}{'errors':>7}{'p95 x base':>11}"
     print(head)
