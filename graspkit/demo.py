@@ -179,7 +179,6 @@ def stage_label(ctx: DemoContext) -> StageResult:
         raise DemoFailure(f"no eye-view photo could be imported: {report.summary()}")
     world = ctx.state["world"]
     labellers = make_labellers(cfg.labellers, taxonomy.n, cfg.seed)
-    rng = np.random.default_rng([cfg.seed, 3])
     base_url, stop = serve_in_thread(make_app(db))
     submitted = 0
     by_capture: dict[str, list[list[int]]] = {}
@@ -187,12 +186,17 @@ def stage_label(ctx: DemoContext) -> StageResult:
         from tqdm import tqdm
 
         bar = tqdm(total=report.total * len(labellers), desc="labelling", unit="ranking", file=sys.stderr)
-        for lab in labellers:
+        for li, lab in enumerate(labellers):
             client = LabellerClient.sign_in(add_labeller(db, lab.name, base_url))
+            seen: dict[str, int] = {}
             while (task := client.next_task()) is not None:
                 capture, _view = split_image_id(task["image_id"])
                 key = parse_capture_id(capture)
                 truth = true_log_worths(world[key.object_id], key.orientation, taxonomy)
+                # seeded by (labeller, photo): the same rankings whatever order the app
+                # serves the photos in (each labeller gets their own random order)
+                seen[capture] = seen.get(capture, 0) + 1  # a repeat is a fresh look
+                rng = np.random.default_rng([cfg.seed, li, seen[capture], *map(ord, capture)])
                 ranking = lab.rank(truth, rng)
                 receipt = client.submit(task, ranking)
                 if not receipt.get("duplicate"):
