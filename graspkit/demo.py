@@ -47,8 +47,9 @@ class DemoSizes:
     """How big each stage is; ``--quick`` shrinks everything to stay under two minutes.
 
     Measured on a 2-core CPU: with 12 training objects (two of each shape) a small CNN from
-    scratch reaches an average overlap of about 0.70-0.75 on held-out objects, against
-    0.60 for chance and ~0.85 for the labellers' own ceiling.
+    scratch reaches an average overlap of about 0.71-0.73 on held-out objects, against
+    0.60 for chance, ~0.65 for the image-blind label frequencies and ~0.85 for the
+    labellers' own ceiling.
     """
 
     orientations: int
