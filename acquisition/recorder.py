@@ -180,11 +180,9 @@ class _Trial:
         self.imu = _Stream("imu", OnlineClock("imu", 50.0, latency_ns=config.myo.latency_ms * 1e6))
         self.streams = (self.eye, self.emg, self.imu)
         self.pending_emg: list = []
-        self.emg_last = -1
-        self.emg_lost = 0
+        self.last_idx = {"emg": -1, "imu": -1}  # index of the last packet written, per stream
+        self.lost = {"emg": 0, "imu": 0}
         self.pending_imu: list = []
-        self.imu_last = -1
-        self.imu_lost = 0
         self.warmup = rs.warmup_packets
         self.last_seen = {"eye": host_now_ns(), "myo": host_now_ns()}
         self.frame_times: list[int] = []
@@ -238,38 +236,41 @@ class _Trial:
             self.flush_imu(keep=self.imu.clock.hold)
         return n
 
+    def _flush_held(self, name: str, pending: list, clock, keep: int, write) -> None:
+        """Write one MYO stream's held packets in order, all but the newest ``keep`` (whose
+        index may still be revised when a late burst is told apart from a lost run). A jump
+        in the index is a lost run: an ``/events`` gap and a count."""
+        while len(pending) > keep:
+            pos, p = pending.pop(0)
+            idx = clock.index_at(pos)
+            last = self.last_idx[name]
+            missing = idx - last - 1
+            if last >= 0 and missing > 0:
+                self.w.event("gap", p.host_ns, stream=name, missing=int(missing), after_seq=int(last),
+                             detail="lost")
+                self.lost[name] += missing
+            self.last_idx[name] = idx
+            write(idx, p)
+
     def flush_emg(self, keep: int = 0) -> None:
-        """Write held EMG packets, all but the newest ``keep`` (whose index may still be
-        revised when a late burst is told apart from a lost run)."""
         half = 1e9 / 200.0
         clock = self.emg.clock
-        while len(self.pending_emg) > keep:
-            pos, p = self.pending_emg.pop(0)
-            idx = clock.index_at(pos)
-            missing = idx - self.emg_last - 1
-            if self.emg_last >= 0 and missing > 0:
-                self.w.event("gap", p.host_ns, stream="emg", missing=int(missing), after_seq=int(self.emg_last),
-                             detail="lost")
-                self.emg_lost += missing
-            self.emg_last = idx
-            t_second = clock.time_of(idx)  # a packet is complete at its second sample
-            self.w.json_text(mio.MYO_EMG, emg_json(idx, p.characteristic, p.samples), t_second - half,
-                             p.host_ns, seq=idx)
+
+        def write(idx: int, p) -> None:  # a packet is complete at its second sample
+            self.w.json_text(mio.MYO_EMG, emg_json(idx, p.characteristic, p.samples),
+                             clock.time_of(idx) - half, p.host_ns, seq=idx)
+
+        self._flush_held("emg", self.pending_emg, clock, keep, write)
 
     def flush_imu(self, keep: int = 0) -> None:
-        """Write held IMU samples (indices from time alone, so also provisional for a while)."""
+        """Indices from time alone, so also provisional for a while."""
         clock = self.imu.clock
-        while len(self.pending_imu) > keep:
-            pos, p = self.pending_imu.pop(0)
-            idx = clock.index_at(pos)
-            missing = idx - self.imu_last - 1
-            if self.imu_last >= 0 and missing > 0:
-                self.w.event("gap", p.host_ns, stream="imu", missing=int(missing), after_seq=int(self.imu_last),
-                             detail="lost")
-                self.imu_lost += missing
-            self.imu_last = idx
+
+        def write(idx: int, p) -> None:
             self.w.json_text(mio.MYO_IMU, imu_json(idx, p.quaternion, p.accel_g, p.gyro_dps),
                              clock.time_of(idx), p.host_ns, seq=idx)
+
+        self._flush_held("imu", self.pending_imu, clock, keep, write)
 
     def _note(self, s: _Stream, t: int, dev: str) -> None:
         s.count += 1
@@ -532,7 +533,7 @@ def _finish(w: mio.TrialWriter, st: _Trial, devices: DeviceSet, key: CaptureKey,
     drops = frame_drops(st.frame_times, st.eye.clock.rate_hz,
                         st.frame_seq if st.frame_seq and min(st.frame_seq) >= 0 else None, "eye")
     gaps = {"eye_dropped_frames": sum(g.missing for g in drops),
-            "emg_lost_packets": st.emg_lost, "imu_lost_packets": st.imu_lost,
+            "emg_lost_packets": st.lost["emg"], "imu_lost_packets": st.lost["imu"],
             "segment_breaks": sum(1 for s in st.streams for g in s.clock.gaps if g.kind == "segment_break"),
             "device_lost": int(status != "complete")}
     for name, dev in devices:

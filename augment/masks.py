@@ -147,6 +147,18 @@ def overlay(image_bgr: np.ndarray, mask: np.ndarray, colour=(0, 200, 255)) -> np
     return img
 
 
+def review_overlay(image_bgr: np.ndarray, result: SegmentResult, *, scale: float = 0.7,
+                   line_px: int = 30, x_px: int = 10, max_chars: int = 110) -> np.ndarray:
+    """:func:`overlay` captioned with the report's reasons (or "not flagged")."""
+    vis = overlay(image_bgr, result.mask)
+    y = line_px
+    for line in result.report.reasons or ["not flagged"]:
+        cv2.putText(vis, line[:max_chars], (x_px, y), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                    (255, 255, 255), 2, cv2.LINE_AA)
+        y += line_px
+    return vis
+
+
 def export_for_review(
     image_bgr: np.ndarray, result: SegmentResult, image_id: str, review_dir: str | Path
 ) -> tuple[Path, Path]:
@@ -160,12 +172,7 @@ def export_for_review(
     mask_p = d / f"{safe_name(image_id)}.png"
     over_p = d / f"{safe_name(image_id)}.overlay.png"
     write_mask_png(mask_p, result.mask)
-    vis = overlay(image_bgr, result.mask)
-    y = 30
-    for line in result.report.reasons or ["not flagged"]:
-        cv2.putText(vis, line[:110], (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2,
-                    cv2.LINE_AA)
-        y += 30
+    vis = review_overlay(image_bgr, result)
     ok, buf = cv2.imencode(".png", vis)
     if not ok:
         raise OSError(f"could not encode overlay for {image_id}")

@@ -80,20 +80,14 @@ def example_sheet(n_objects: int = 6, copies: int = 5, seed: int = 0) -> np.ndar
 def review_example(seed: int = 0) -> np.ndarray:
     """What ``export_for_review`` writes for a flagged photo: two objects in view."""
     from acquisition.sim.world import make_world, render_view
-    from augment.masks import overlay
+    from augment.masks import review_overlay
     from augment.segment import segment
 
     world = make_world(6, seed=seed)
     a, _ = render_view(world[3], "h000_v000", "hand", size=(800, 1200), seed=seed)
     b, _ = render_view(world[5], "h090_v000", "hand", size=(800, 1200), seed=seed + 1)
     img = np.ascontiguousarray(np.hstack([a, b]))
-    res = segment(img)
-    vis = overlay(img, res.mask)
-    y = 40
-    for line in res.report.reasons or ["not flagged"]:
-        cv2.putText(vis, line[:90], (20, y), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2,
-                    cv2.LINE_AA)
-        y += 40
+    vis = review_overlay(img, segment(img), scale=1.0, line_px=40, x_px=20, max_chars=90)
     return cv2.resize(vis, (800, 600), interpolation=cv2.INTER_AREA)
 
 

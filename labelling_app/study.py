@@ -54,12 +54,7 @@ def _open_study(db_path: str | Path):
 
 def add_labeller(db_path: str | Path, name: str, base_url: str = DEFAULT_BASE_URL) -> str:
     """Add a labeller (or replace a lost link) and return their personal sign-in URL."""
-    conn = _open_study(db_path)
-    try:
-        _lab, token, _created = store.create_labeller(conn, name)
-    finally:
-        conn.close()
-    return f"{base_url.rstrip('/')}/s/{token}"
+    return add_labeller_info(db_path, name, base_url)["url"]
 
 
 def add_labeller_info(db_path: str | Path, name: str, base_url: str = DEFAULT_BASE_URL) -> dict:
