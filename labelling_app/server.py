@@ -13,6 +13,7 @@ from collections.abc import Callable
 from waitress import create_server
 
 DEFAULT_THREADS = 8
+POLL_S = 0.05  # how long stop() waits at most for the poll to notice
 
 
 def serve_in_thread(
@@ -24,9 +25,12 @@ def serve_in_thread(
 
     def run() -> None:
         # waitress's own loop, one poll at a time, so shutdown happens in this thread
-        # (closing sockets from another thread while it polls them is a race)
+        # (closing sockets from another thread while it polls them is a race). The short
+        # poll timeout is what wakes it for stop(): pulling waitress's trigger from the
+        # stopping thread wrote to a pipe fd that CI once found already closed (EBADF),
+        # and a write to a stale fd number could land in another open file.
         while not stopping.is_set():
-            server.asyncore.loop(timeout=0.5, map=server._map, use_poll=True, count=1)
+            server.asyncore.loop(timeout=POLL_S, map=server._map, use_poll=True, count=1)
         logging.getLogger("waitress").setLevel(logging.ERROR)
         while server._map:
             for channel in list(server._map.values()):
@@ -41,7 +45,6 @@ def serve_in_thread(
         if stopping.is_set():
             return
         stopping.set()
-        server.pull_trigger()  # wake the poll
         thread.join(timeout=10)
 
     return base_url, stop

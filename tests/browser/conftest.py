@@ -67,8 +67,9 @@ def live(tmp_path):
     stop()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser():
+    """One Chromium per test module, closed after it (not kept alive under later tests)."""
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: install Debian's chromium package (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
