@@ -67,7 +67,9 @@ def _check_csrf() -> None:
 def create_app(test_config: dict | None = None) -> Flask:
     """Make the app. ``test_config`` overrides config; useful keys: ``DATABASE`` (SQLite file),
     ``INSTANCE_PATH`` (where secrets live), ``ADMIN_PASSWORD`` (set the admin password),
-    ``SQLITE_SYNCHRONOUS`` (``FULL``/``NORMAL``). ``<instance>/config.py`` is read first if present."""
+    ``SQLITE_SYNCHRONOUS`` (``FULL``/``NORMAL``), ``ADMIN_LOGIN_MAX_FAILURES`` and
+    ``ADMIN_LOGIN_WINDOW_S`` (admin sign-in throttle, default 5 wrong passwords per 15 min).
+    ``<instance>/config.py`` is read first if present."""
     cfg = dict(test_config or {})
     instance_path = cfg.pop("INSTANCE_PATH", None)
     app = Flask(
@@ -102,6 +104,7 @@ def create_app(test_config: dict | None = None) -> Flask:
     app.register_blueprint(label.bp)
     app.register_blueprint(api.bp)
     app.register_blueprint(admin.bp)
+    admin.init_app(app)
     app.before_request(_check_csrf)
     app.jinja_env.globals["csrf_token"] = csrf_token
 

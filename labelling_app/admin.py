@@ -10,6 +10,7 @@ from flask import Blueprint, current_app, redirect, render_template, request, se
 from . import analytics, store
 from .db import get_db
 from .instance_secrets import check_admin_password
+from .throttle import FailureThrottle
 
 bp = Blueprint("admin", __name__, url_prefix="/admin")
 
@@ -24,13 +25,35 @@ def admin_required(view):
     return wrapped
 
 
+def init_app(app) -> None:
+    """One sign-in throttle per app (``ADMIN_LOGIN_MAX_FAILURES`` in ``ADMIN_LOGIN_WINDOW_S``)."""
+    app.extensions["graspkit_admin_throttle"] = FailureThrottle(
+        max_failures=int(app.config.get("ADMIN_LOGIN_MAX_FAILURES", 5)),
+        window_s=float(app.config.get("ADMIN_LOGIN_WINDOW_S", 15 * 60)))
+
+
+def _throttle() -> FailureThrottle:
+    return current_app.extensions["graspkit_admin_throttle"]
+
+
 @bp.route("/login", methods=["GET", "POST"])
 def login():
     error = None
     if request.method == "POST":
+        who = request.remote_addr or "?"
+        wait = _throttle().retry_after(who)
+        if wait > 0:  # the password is not even checked while locked out
+            minutes = max(1, math.ceil(wait / 60))
+            error = (f"Too many wrong passwords from this address. Try again in {minutes} minute"
+                     f"{'s' if minutes > 1 else ''}, or reset it with `graspkit label init --admin-password`.")
+            resp = current_app.make_response((render_template("admin_login.html", error=error), 429))
+            resp.headers["Retry-After"] = str(math.ceil(wait))
+            return resp
         if check_admin_password(current_app.config["ADMIN_PASSWORD_HASH"], request.form.get("password", "")):
+            _throttle().success(who)
             session["admin"] = True
             return redirect(url_for("admin.dashboard"))
+        _throttle().failure(who)
         error = "Wrong password. It was printed by `graspkit label init`; set a new one with --admin-password."
     return render_template("admin_login.html", error=error), (401 if error else 200)
 

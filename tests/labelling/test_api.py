@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from labelling_app import create_app
 from labelling_app.db import connect
 
 
@@ -138,6 +139,24 @@ def test_admin_needs_its_password(app, labeller):
     c, r = _admin(app)
     assert r.status_code == 302
     assert labeller.client.get("/admin/").status_code == 302  # a labeller session is not an admin
+
+
+def test_admin_password_guessing_is_throttled_per_address(study):
+    app = create_app({"TESTING": True, "DATABASE": str(study.db), "INSTANCE_PATH": str(study.instance),
+                      "ADMIN_LOGIN_MAX_FAILURES": 3})
+    for _ in range(3):
+        assert _admin(app, "guess")[1].status_code == 401
+    _c, r = _admin(app)  # even the right password waits while the address is locked out
+    assert r.status_code == 429 and 0 < int(r.headers["Retry-After"]) <= 15 * 60
+    assert "Too many wrong passwords" in r.get_data(as_text=True)
+    assert app.test_client().get("/admin/").status_code == 302
+    # another address is not affected, and its success clears only its own record
+    c = app.test_client()
+    c.environ_base["REMOTE_ADDR"] = "10.0.0.7"
+    token = c.get("/admin/login").get_data(as_text=True).split('name="csrf_token" value="')[1].split('"')[0]
+    assert c.post("/admin/login", data={"password": "correct horse battery", "csrf_token": token}).status_code == 302
+    assert c.get("/admin/").status_code == 200
+    assert _admin(app)[1].status_code == 429
 
 
 def test_admin_page_shows_progress_agreement_and_suspicious(app, make_labeller, study):

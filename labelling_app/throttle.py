@@ -1,0 +1,57 @@
+"""Slow down password guessing on the admin sign-in.
+
+The admin password may be one a person chose (``--admin-password``), so a guesser on the
+study's network must not get unlimited tries. After ``max_failures`` wrong passwords from
+one address inside ``window_s`` seconds, that address waits until the oldest failure in
+the window ages out. One process serves the app (waitress), so the counts live in memory;
+a restart forgets them, which is fine for a throttle (the hash check stays the real lock).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+
+@dataclass
+class FailureThrottle:
+    max_failures: int = 5
+    window_s: float = 15 * 60.0
+    clock: Callable[[], float] = time.monotonic
+    _failures: dict[str, deque[float]] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.max_failures < 1 or self.window_s <= 0:
+            raise ValueError(f"max_failures must be >= 1 and window_s > 0, got {self.max_failures}, {self.window_s}")
+
+    def _recent(self, key: str, now: float) -> deque[float]:
+        q = self._failures.setdefault(key, deque())
+        while q and now - q[0] >= self.window_s:
+            q.popleft()
+        if not q:
+            del self._failures[key]  # keeps the table as small as the set of recent guessers
+            return deque()
+        return q
+
+    def retry_after(self, key: str) -> float:
+        """Seconds ``key`` must wait before its next try (0 when it may try now)."""
+        with self._lock:
+            now = self.clock()
+            q = self._recent(key, now)
+            if len(q) < self.max_failures:
+                return 0.0
+            return max(0.0, q[-self.max_failures] + self.window_s - now)
+
+    def failure(self, key: str) -> None:
+        with self._lock:
+            now = self.clock()
+            self._recent(key, now)
+            self._failures.setdefault(key, deque()).append(now)
+
+    def success(self, key: str) -> None:
+        with self._lock:
+            self._failures.pop(key, None)
