@@ -53,6 +53,22 @@ def test_client_against_real_server(study):
     assert conn.execute("SELECT count(*) FROM rankings WHERE undone_at IS NULL").fetchone()[0] == 15
 
 
+def test_stop_closes_the_port_and_is_idempotent(study):
+    import requests
+
+    base, stop = serve_in_thread(make_app(study.db, study.instance))
+    keep_alive = requests.Session()
+    assert keep_alive.get(base + "/admin/login", timeout=5).status_code == 200
+    t0 = time.monotonic()
+    stop()
+    stop()
+    assert time.monotonic() - t0 < 5
+    with pytest.raises(requests.ConnectionError):
+        requests.get(base + "/", timeout=2)
+    with pytest.raises(requests.ConnectionError):  # the open keep-alive connection was closed too
+        keep_alive.get(base + "/", timeout=2)
+
+
 def _start_serve(db: Path | None, instance: Path | None, *extra: str) -> tuple[subprocess.Popen, str]:
     where = ["--db", str(db), "--instance", str(instance)] if db else []
     proc = subprocess.Popen(
