@@ -45,7 +45,7 @@ def login():
         if wait > 0:  # the password is not even checked while locked out
             minutes = max(1, math.ceil(wait / 60))
             error = (f"Too many wrong passwords from this address. Try again in {minutes} minute"
-                     f"{'s' if minutes > 1 else ''}, or reset it with `graspkit label init --admin-password`.")
+                     f"{'s' if minutes > 1 else ''}; restarting `graspkit label serve` clears the count.")
             resp = current_app.make_response((render_template("admin_login.html", error=error), 429))
             resp.headers["Retry-After"] = str(math.ceil(wait))
             return resp

@@ -28,13 +28,15 @@ class FailureThrottle:
         if self.max_failures < 1 or self.window_s <= 0:
             raise ValueError(f"max_failures must be >= 1 and window_s > 0, got {self.max_failures}, {self.window_s}")
 
-    def _recent(self, key: str, now: float) -> deque[float]:
-        q = self._failures.setdefault(key, deque())
+    def _recent(self, key: str, now: float) -> deque[float] | None:
+        """``key``'s failures still inside the window (only the last ``max_failures`` are
+        kept: older ones cannot decide a lock-out); None, and forgotten, when there are none."""
+        q = self._failures.get(key)
         while q and now - q[0] >= self.window_s:
             q.popleft()
         if not q:
-            del self._failures[key]  # keeps the table as small as the set of recent guessers
-            return deque()
+            self._failures.pop(key, None)
+            return None
         return q
 
     def retry_after(self, key: str) -> float:
@@ -42,15 +44,17 @@ class FailureThrottle:
         with self._lock:
             now = self.clock()
             q = self._recent(key, now)
-            if len(q) < self.max_failures:
+            if q is None or len(q) < self.max_failures:
                 return 0.0
-            return max(0.0, q[-self.max_failures] + self.window_s - now)
+            return max(0.0, q[0] + self.window_s - now)
 
     def failure(self, key: str) -> None:
         with self._lock:
             now = self.clock()
-            self._recent(key, now)
-            self._failures.setdefault(key, deque()).append(now)
+            q = self._recent(key, now)
+            if q is None:
+                q = self._failures[key] = deque(maxlen=self.max_failures)
+            q.append(now)
 
     def success(self, key: str) -> None:
         with self._lock:

@@ -124,8 +124,10 @@ def test_labeller_page_has_cards_script_and_vendored_sortable(labeller):
         assert svg.status_code == 200 and b"<svg" in svg.data and not g["icon"].endswith("generic.svg")
 
 
-def _admin(app, password="correct horse battery"):
+def _admin(app, password="correct horse battery", remote_addr=None):
     c = app.test_client()
+    if remote_addr:
+        c.environ_base["REMOTE_ADDR"] = remote_addr
     page = c.get("/admin/login").get_data(as_text=True)
     token = page.split('name="csrf_token" value="')[1].split('"')[0]
     r = c.post("/admin/login", data={"password": password, "csrf_token": token})
@@ -151,10 +153,8 @@ def test_admin_password_guessing_is_throttled_per_address(study):
     assert "Too many wrong passwords" in r.get_data(as_text=True)
     assert app.test_client().get("/admin/").status_code == 302
     # another address is not affected, and its success clears only its own record
-    c = app.test_client()
-    c.environ_base["REMOTE_ADDR"] = "10.0.0.7"
-    token = c.get("/admin/login").get_data(as_text=True).split('name="csrf_token" value="')[1].split('"')[0]
-    assert c.post("/admin/login", data={"password": "correct horse battery", "csrf_token": token}).status_code == 302
+    c, r = _admin(app, remote_addr="10.0.0.7")
+    assert r.status_code == 302
     assert c.get("/admin/").status_code == 200
     assert _admin(app)[1].status_code == 429
 
