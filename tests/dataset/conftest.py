@@ -169,3 +169,28 @@ def built(mcap_study, tmp_path_factory):
     )
     report = build_dataset(cfg, progress=False)
     return cfg, report
+
+
+# --- the ranking-maths tests: real label-ranking benchmarks from ../shared ---
+
+LABEL_RANKING = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "label_ranking"
+
+
+def load_kebi(name: str):
+    """A KEBI label-ranking benchmark: features X and best-first rankings (from rank positions)."""
+    path = LABEL_RANKING / f"{name}.csv"
+    if not path.exists():
+        path = LABEL_RANKING / f"{name}.csv.gz"
+    df = pd.read_csv(path)
+    feats = [c for c in df.columns if c.startswith("A")]
+    labels = [c for c in df.columns if c.startswith("L")]
+    positions = df[labels].to_numpy() - 1  # rank position of each label, 0 = best
+    rankings = np.argsort(positions, axis=1, kind="stable")
+    return df[feats].to_numpy(np.float32), rankings
+
+
+@pytest.fixture
+def kebi():
+    if not LABEL_RANKING.exists():
+        pytest.fail(f"shared test data missing at {LABEL_RANKING}; it ships beside the repository")
+    return load_kebi

@@ -404,7 +404,7 @@ def test_support_table_follows_the_spec_lists():
 def test_docs_support_table_matches_the_code():
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[2] / "docs" / "devices.md").read_text()
+    text = (Path(__file__).resolve().parents[3] / "docs" / "devices.md").read_text()
     table = text.split("<!-- gopro-support:begin -->", 1)[1].split("<!-- gopro-support:end -->", 1)[0]
     assert table.strip() == support_table_markdown()
 
@@ -414,7 +414,7 @@ def test_support_script_compares_the_code_with_a_spec(tmp_path):
     import json
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "scripts" / "gopro_support.py"
+    path = Path(__file__).resolve().parents[3] / "scripts" / "gopro_support.py"
     spec = importlib.util.spec_from_file_location("gopro_support", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -542,7 +542,7 @@ def test_emulator_command_line_serves_a_camera():
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     proc = subprocess.Popen([sys.executable, "-m", "acquisition.emulators.gopro_http", "--port", "0"],
                             stdout=subprocess.PIPE, text=True, cwd=root)
     try:

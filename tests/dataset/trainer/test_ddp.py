@@ -14,7 +14,7 @@ import torch
 from dataset.predict import read_checkpoint
 from dataset.train import TrainConfig, read_metrics, train
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.slow

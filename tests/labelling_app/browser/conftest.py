@@ -32,7 +32,7 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 ADMIN_PASSWORD = "browser-admin-pw"
 # screenshots go to a temp folder; GRASPKIT_UPDATE_SCREENSHOTS=1 refreshes docs/img instead
-DOCS_IMG = (Path(__file__).resolve().parents[2] / "docs" / "img" if os.environ.get("GRASPKIT_UPDATE_SCREENSHOTS")
+DOCS_IMG = (Path(__file__).resolve().parents[3] / "docs" / "img" if os.environ.get("GRASPKIT_UPDATE_SCREENSHOTS")
             else Path(tempfile.mkdtemp(prefix="graspkit-screens-")))
 
 

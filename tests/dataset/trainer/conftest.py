@@ -135,7 +135,7 @@ def write_dataset(
         "schema_version": SCHEMA_VERSION,
         "taxonomy": taxonomy.to_dict(),
         "splits": {s: {"rows": c} for s, c in counts.items()},
-        "generator": "tests/training/conftest.py",
+        "generator": "tests/dataset/trainer/conftest.py",
     }
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=2), encoding="utf-8")
     return root

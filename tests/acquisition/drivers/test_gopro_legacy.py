@@ -304,7 +304,7 @@ def test_emulator_command_line_serves_a_camera():
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     proc = subprocess.Popen([sys.executable, "-m", "acquisition.emulators.gopro_legacy_http",
                              "--model", "HERO5 Black", "--port", "0"], stdout=subprocess.PIPE, text=True, cwd=root)
     try:
