@@ -34,10 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dataset import plackett_luce as pl  # noqa: E402
-from dataset.models import build_model  # noqa: E402
 from dataset.schema import SAMPLE_SCHEMA, SCHEMA_VERSION  # noqa: E402
 from dataset.taxonomy import DEFAULT_TAXONOMY  # noqa: E402
-from dataset.torch_data import ShardRankingDataset, make_loader  # noqa: E402
+from dataset.trainer.models import build_model  # noqa: E402
+from dataset.trainer.torch_data import ShardRankingDataset, make_loader  # noqa: E402
 
 
 def write_shards(root: Path, rows: int, src: int, row_group: int, labellers: int = 11) -> Path:

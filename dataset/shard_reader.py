@@ -1,6 +1,6 @@
 """Reading a graspkit Parquet dataset for training: metadata, shards, rankings, images.
 
-Torch-free on purpose: the trainer's PyTorch dataset (:mod:`dataset.torch_data`), the
+Torch-free on purpose: the trainer's PyTorch dataset (:mod:`dataset.trainer.torch_data`), the
 evaluator and ``graspkit predict`` share these functions, so an image is decoded and
 normalised the same way everywhere, and a bad dataset fails with the same message.
 

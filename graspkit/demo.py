@@ -331,7 +331,7 @@ def stage_dataset(ctx: DemoContext) -> StageResult:
 
 def stage_train(ctx: DemoContext) -> StageResult:
     """Train a small CNN with the Plackett-Luce likelihood of every labeller's ranking."""
-    from dataset.train import TrainConfig, train
+    from dataset.trainer.train import TrainConfig, train
 
     cfg, sz = ctx.config, ctx.sizes
     run = cfg.out / "run"
@@ -362,9 +362,9 @@ def stage_train(ctx: DemoContext) -> StageResult:
 
 def stage_evaluate(ctx: DemoContext) -> StageResult:
     """Evaluate on the held-out objects: AO vs chance vs the labellers' own ceiling."""
-    from dataset.evaluate import evaluate_run
-    from dataset.plots import write_run_plots
-    from dataset.predict import predict
+    from dataset.trainer.evaluate import evaluate_run
+    from dataset.trainer.plots import write_run_plots
+    from dataset.trainer.predict import predict
 
     cfg = ctx.config
     run = ctx.state["run"]

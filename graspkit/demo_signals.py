@@ -8,7 +8,7 @@ import time
 
 
 def stage_signals(ctx):
-    from dataset.train_trials import (
+    from dataset.trainer.signals import (
         SignalTrainConfig,
         evaluate_trials_run,
         train_signals,

@@ -25,8 +25,8 @@ def run(args) -> int:
     import json
     import sys
 
-    from dataset.evaluate import evaluate_run, format_report
-    from dataset.train_trials import evaluate_trials_run, format_modalities, is_signal_run
+    from dataset.trainer.evaluate import evaluate_run, format_report
+    from dataset.trainer.signals import evaluate_trials_run, format_modalities, is_signal_run
 
     if is_signal_run(args.run):  # a --modality emg|imu|image+emg run: the modalities side by side
         m = evaluate_trials_run(args.run, split=args.split, data=args.data, device=args.device)
@@ -35,7 +35,7 @@ def run(args) -> int:
     m = evaluate_run(args.run, split=args.split, data=args.data, checkpoint=args.checkpoint,
                      device=args.device, progress=not args.json)
     if not args.no_plots:
-        from dataset.plots import write_run_plots
+        from dataset.trainer.plots import write_run_plots
 
         for path in write_run_plots(args.run, split=args.split):
             print(f"wrote {path}", file=sys.stderr)

@@ -21,7 +21,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import json
 
-    from dataset.predict import format_predictions, predict
+    from dataset.trainer.predict import format_predictions, predict
 
     res = predict(args.run, args.images, checkpoint=args.checkpoint, device=args.device)
     print(json.dumps(res, indent=2) if args.json else format_predictions(res))

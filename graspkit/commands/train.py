@@ -1,6 +1,6 @@
 """``graspkit train``: fit a grasp network on a Parquet dataset's ranking labels.
 
-Thin wrapper over :func:`dataset.train.train` (and :func:`dataset.sweep.run_paper_grid`
+Thin wrapper over :func:`dataset.trainer.train.train` (and :func:`dataset.trainer.sweep.run_paper_grid`
 for ``--sweep``). Under ``torchrun --nproc_per_node K -m graspkit train ...`` the same
 command trains with DistributedDataParallel.
 """
@@ -63,7 +63,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dataset.train import TrainConfig, TrainingDiverged, train
+    from dataset.trainer.train import TrainConfig, TrainingDiverged, train
     from graspkit.cli import CLIError
 
     if getattr(args, "modality", "image") != "image":
@@ -81,7 +81,7 @@ def run(args) -> int:
     )
     try:
         if args.sweep:
-            from dataset.sweep import run_paper_grid
+            from dataset.trainer.sweep import run_paper_grid
 
             res = run_paper_grid(cfg, args.out)
             for key in ("table_lr", "table_l2"):
@@ -97,7 +97,7 @@ def run(args) -> int:
 
 
 def _run_signals(args) -> int:
-    from dataset.train_trials import SignalTrainConfig, train_signals
+    from dataset.trainer.signals import SignalTrainConfig, train_signals
     from graspkit.cli import CLIError
 
     try:

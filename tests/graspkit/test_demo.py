@@ -93,7 +93,7 @@ def test_dataset_validates_and_splits_by_object(demo_out):
 
 def test_checkpoint_loads_and_predicts(demo_out):
     out, _ = demo_out
-    from dataset.predict import load_checkpoint, predict
+    from dataset.trainer.predict import load_checkpoint, predict
 
     model, ckpt = load_checkpoint(out / "run", device="cpu")
     assert ckpt["taxonomy"]["grasps"][0]["id"] == "open_palm"

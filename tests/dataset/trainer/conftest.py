@@ -158,7 +158,7 @@ def make_dataset(tmp_path):
 @pytest.fixture(scope="session")
 def trained_run(tmp_path_factory, tiny_data):
     """A tiny CNN trained for 3 epochs on ``tiny_data`` (shared by evaluate/predict tests)."""
-    from dataset.train import TrainConfig, train
+    from dataset.trainer.train import TrainConfig, train
 
     out = tmp_path_factory.mktemp("run") / "run"
     res = train(TrainConfig(data=str(tiny_data), out=str(out), backbone="tiny", epochs=3,

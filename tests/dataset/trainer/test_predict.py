@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from dataset import plackett_luce as pl
-from dataset.predict import load_checkpoint, predict
 from dataset.shard_reader import preprocess
+from dataset.trainer.predict import load_checkpoint, predict
 from graspkit.cli import main
 
 

@@ -6,8 +6,8 @@ import csv
 
 import pytest
 
-from dataset.sweep import cell_dir, run_paper_grid
-from dataset.train import TrainConfig
+from dataset.trainer.sweep import cell_dir, run_paper_grid
+from dataset.trainer.train import TrainConfig
 
 
 @pytest.mark.slow

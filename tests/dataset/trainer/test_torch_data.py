@@ -10,7 +10,7 @@ import pytest
 
 from dataset.shard_reader import dataset_fingerprint, scan_split
 from dataset.taxonomy import Taxonomy
-from dataset.torch_data import ShardRankingDataset, make_loader
+from dataset.trainer.torch_data import ShardRankingDataset, make_loader
 
 
 def _all(ds, workers=0):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from dataset.models import BACKBONES, build_model
-from dataset.predict import load_checkpoint, read_checkpoint
 from dataset.shard_reader import dataset_fingerprint
-from dataset.train import TrainConfig, TrainingDiverged, read_metrics, train
+from dataset.trainer.models import BACKBONES, build_model
+from dataset.trainer.predict import load_checkpoint, read_checkpoint
+from dataset.trainer.train import TrainConfig, TrainingDiverged, read_metrics, train
 
 
 def cfg(data, out, **kw) -> TrainConfig:
@@ -160,7 +160,7 @@ def test_cli_trains_and_reports_divergence(tiny_data, tmp_path, capsys):
 
 
 def test_cosine_schedule_warms_up_decays_and_resumes_exactly(tiny_data, tmp_path):
-    from dataset.train import lr_factor
+    from dataset.trainer.train import lr_factor
 
     assert lr_factor("constant", 7, 10) == 1.0
     assert lr_factor("cosine", 0, 10, warmup_steps=2) == pytest.approx(0.1)

@@ -80,7 +80,7 @@ def trials_data(tmp_path_factory) -> Path:
 
 
 def test_emg_model_learns_the_grasp_from_the_signal(trials_data, tmp_path, capsys):
-    from dataset.train_trials import SignalTrainConfig, evaluate_trials_run, train_signals
+    from dataset.trainer.signals import SignalTrainConfig, evaluate_trials_run, train_signals
 
     run = tmp_path / "emg"
     res = train_signals(SignalTrainConfig(str(trials_data), str(run), "emg", epochs=25, progress=False))

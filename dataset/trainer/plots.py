@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .taxonomy import Taxonomy
+from ..taxonomy import Taxonomy
 
 
 def _plt():
@@ -125,7 +125,7 @@ def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarra
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    from .shard_reader import decode_image, list_shards
+    from ..shard_reader import decode_image, list_shards
 
     want = set(ids)
     out: dict[str, np.ndarray] = {}
@@ -141,7 +141,7 @@ def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarra
 
 def write_run_plots(run_dir: str | Path, split: str = "test", n_samples: int = 6, seed: int = 0) -> list[Path]:
     """Curves from metrics.jsonl, and (after ``evaluate_run``) reliability and samples."""
-    from . import plackett_luce as pl
+    from .. import plackett_luce as pl
     from .train import read_metrics
 
     run_dir = Path(run_dir)

@@ -1,7 +1,7 @@
 """Training on the trials config: EMG / IMU windows, and late fusion with an image model.
 
 ``graspkit train --modality emg|imu|image+emg`` comes here (``image`` stays with
-:mod:`dataset.train`). The loss is the same Plackett-Luce NLL of every labeller's
+:mod:`dataset.trainer.train`). The loss is the same Plackett-Luce NLL of every labeller's
 ranking of the trial's eye still (:func:`dataset.plackett_luce.nll_loss`).
 
 * **Windows.** Each trial's signals are resampled onto a fixed grid relative to the cue
@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plackett_luce as pl
+from .. import plackett_luce as pl
+from ..schema_trials import TRIALS_DIR
+from ..shard_reader import load_info, taxonomy_of
 from .evaluate import evaluate_scores
-from .schema_trials import TRIALS_DIR
-from .shard_reader import load_info, taxonomy_of
 
 MODALITIES = ("image", "emg", "imu", "image+emg")
 SIGNAL_COLUMNS = ["capture_id", "hand_image_id", "split", "emg", "emg_time_s", "emg_valid",
@@ -199,9 +199,9 @@ class _Fusion:
 # ---------------------------------------------------------------------------------------
 def image_scores_by_capture(image_run: str | Path, data: str | Path, split: str, device="cpu") -> dict[str, np.ndarray]:
     """hand image id -> the image run's log-worths, averaged over its augmented copies."""
+    from ..taxonomy import Taxonomy
     from .evaluate import score_split
     from .predict import load_checkpoint
-    from .taxonomy import Taxonomy
     from .torch_data import ShardRankingDataset
 
     model, ckpt = load_checkpoint(image_run, device=device)
@@ -358,7 +358,7 @@ def evaluate_trials_run(run_dir: str | Path, split: str = "test", data: str | Pa
     """AO (and the other metrics) of every modality the run has, beside chance, the
     image-blind baseline and the labellers' ceiling, on the trials of ``split``."""
     torch, _ = _torch()
-    from .taxonomy import Taxonomy
+    from ..taxonomy import Taxonomy
 
     run_dir = Path(run_dir)
     run = json.loads((run_dir / "run.json").read_text())

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plackett_luce as pl
-from .ranking import (
+from .. import plackett_luce as pl
+from ..ranking import (
     PAD,
     average_overlap,
     average_overlap_chance,
@@ -46,7 +46,7 @@ from .ranking import (
     plurality_top1,
     ranking_from_scores,
 )
-from .taxonomy import Taxonomy
+from ..taxonomy import Taxonomy
 
 MAX_ENUM_N = 8  # exact chance AO and KL enumerate n! rankings
 
@@ -249,7 +249,7 @@ def format_report(metrics: dict) -> str:
 # I/O
 # ---------------------------------------------------------------------------------------
 def score_split(model, dataset, device="cpu", workers: int = 0, progress: bool = False, desc="eval"):
-    """Run ``model`` over a :class:`~dataset.torch_data.ShardRankingDataset`.
+    """Run ``model`` over a :class:`~dataset.trainer.torch_data.ShardRankingDataset`.
 
     Returns (scores (N, n), rankings (N, R, n), mask (N, R), sample_ids, indices).
     """
@@ -292,8 +292,8 @@ def evaluate_run(
     checkpoint). A dataset with another taxonomy is refused; another fingerprint is
     reported in the result (``same_dataset``) so held-out datasets can be evaluated.
     """
+    from ..shard_reader import dataset_fingerprint
     from .predict import load_checkpoint
-    from .shard_reader import dataset_fingerprint
     from .torch_data import ShardRankingDataset
 
     run_dir = Path(run_dir)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plackett_luce as pl
-from .shard_reader import decode_image, preprocess, read_image_file
-from .taxonomy import Taxonomy
+from .. import plackett_luce as pl
+from ..shard_reader import decode_image, preprocess, read_image_file
+from ..taxonomy import Taxonomy
 
 CHECKPOINT_FORMAT = "graspkit.checkpoint"
 

@@ -18,7 +18,7 @@ Why an ``IterableDataset`` that yields whole batches:
   with batch G/ranks: distributed training computes the same gradients as one process.
 * Each batch carries ``global_rankings``, the number of real rankings in its global
   batch, so the loss can be normalised over the global batch exactly (see
-  :func:`dataset.train.batch_loss`).
+  :func:`dataset.trainer.train.batch_loss`).
 
 Augmentation randomness is seeded per sample from ``(seed, epoch, sample index)``,
 so it too does not depend on how the work is split.
@@ -34,8 +34,8 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from .shard_reader import SplitIndex, augment, decode_image, preprocess, scan_split
-from .taxonomy import Taxonomy
+from ..shard_reader import SplitIndex, augment, decode_image, preprocess, scan_split
+from ..taxonomy import Taxonomy
 
 
 class ShardRankingDataset(IterableDataset):

@@ -40,12 +40,12 @@ import torch
 import torch.distributed as dist
 from tqdm import tqdm
 
-from . import plackett_luce as pl
+from .. import plackett_luce as pl
+from ..ranking import average_overlap_chance
+from ..shard_reader import dataset_fingerprint, load_info, scan_split, taxonomy_of
 from .evaluate import evaluate_scores, score_split
 from .models import build_model, check_image_size
 from .predict import CHECKPOINT_FORMAT, read_checkpoint
-from .ranking import average_overlap_chance
-from .shard_reader import dataset_fingerprint, load_info, scan_split, taxonomy_of
 from .torch_data import ShardRankingDataset, make_loader
 
 
@@ -466,7 +466,7 @@ def _check_resume(ckpt: dict, cfg: TrainConfig, tax, fingerprint: str, data: Pat
         if spec[key] != getattr(cfg, key):
             raise ValueError(f"--resume: the run used --{key.replace('_', '-')} {spec[key]} but this "
                              f"command asks for {getattr(cfg, key)}; use the same or a new --out")
-    from .taxonomy import Taxonomy
+    from ..taxonomy import Taxonomy
 
     Taxonomy.from_dict(ckpt["taxonomy"]).check_same(tax, where=f"dataset {data}")
     if ckpt["dataset"]["fingerprint"] != fingerprint:

@@ -1,0 +1,19 @@
+"""The trainer: PyTorch models fitted to the labellers' grasp rankings, and their runs.
+
+The last stage of the flow acquisition -> labelling_app -> augment -> dataset -> trainer.
+It reads a dataset folder (:mod:`dataset.shard_reader`) and the ranking maths of
+:mod:`dataset` (:mod:`dataset.plackett_luce`, :mod:`dataset.ranking`); nothing outside
+the CLI glue (:mod:`graspkit`) imports it. Importing the package imports no torch; its
+modules do.
+
+Modules:
+
+``train``       :class:`~dataset.trainer.train.TrainConfig` and :func:`~dataset.trainer.train.train`
+``models``      backbones (any torchvision classification model) with n grasp outputs
+``torch_data``  the PyTorch dataset over the Parquet shards
+``evaluate``    metrics of a run on a split
+``predict``     grasp probabilities for new images
+``sweep``       the paper's hyper-parameter grid
+``plots``       PNG figures of a run
+``signals``     EMG / IMU models on the trials config, and late fusion
+"""
