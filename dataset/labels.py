@@ -17,9 +17,8 @@ from pathlib import Path
 
 from .ids import split_image_id
 from .ranking import validate_ranking
+from .rankings_format import CAPTURE_COLUMNS, TAXONOMY_METADATA_KEYS, taxonomy_sidecar
 from .taxonomy import Taxonomy
-
-TAXONOMY_METADATA_KEYS = (b"graspkit.taxonomy", b"taxonomy")
 
 
 @dataclass
@@ -53,7 +52,7 @@ def _file_sha256(path: Path) -> str:
 
 def _declared_taxonomy(path: Path) -> Taxonomy | None:
     if path.suffix.lower() != ".parquet":
-        side = path.with_suffix(".taxonomy.json")
+        side = taxonomy_sidecar(path)
         return Taxonomy.load(side) if side.is_file() else None
     import pyarrow.parquet as pq
 
@@ -122,7 +121,7 @@ def load_rankings(
     else:
         raise ValueError(f"{path}: rankings must be a .parquet or .csv file from `graspkit label export`")
     cols = set(df.columns)
-    if "ranking" not in cols or "labeller_id" not in cols or not ({"capture_id", "image_id"} & cols):
+    if "ranking" not in cols or "labeller_id" not in cols or not (set(CAPTURE_COLUMNS) & cols):
         raise ValueError(
             f"{path}: a rankings file needs columns capture_id (or image_id), labeller_id and ranking; "
             f"it has {sorted(cols)}. Export it with `graspkit label export`."

@@ -191,7 +191,7 @@ def test_labelling_app_export_format(tmp_path, mcap_study):
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    from labelling_app.export import EXPORT_SCHEMA, TAXONOMY_KEY
+    from dataset.rankings_format import RANKINGS_SCHEMA, TAXONOMY_KEY
 
     df = pd.read_parquet(mcap_study.rankings)
     now = datetime(2026, 1, 1, tzinfo=timezone.utc)
@@ -203,7 +203,7 @@ def test_labelling_app_export_format(tmp_path, mcap_study):
         rows.append({**base, "is_repeat": False})
         if r["labeller_id"] == "L01":  # the app showed L01 every image again
             rows.append({**base, "ranking": list(reversed(r["ranking"])), "is_repeat": True})
-    table = pa.Table.from_pylist(rows, schema=EXPORT_SCHEMA).replace_schema_metadata(
+    table = pa.Table.from_pylist(rows, schema=RANKINGS_SCHEMA).replace_schema_metadata(
         {TAXONOMY_KEY: json.dumps(Taxonomy.default().to_dict()).encode()}
     )
     pq.write_table(table, tmp_path / "export.parquet")

@@ -225,6 +225,26 @@ def test_export_parquet_and_csv(labeller, study, tmp_path):
         export_rankings(study.db, tmp_path / "r.xlsx")
 
 
+def test_csv_export_carries_its_taxonomy_for_the_dataset_build(tmp_path, labeller, study):
+    """A CSV has no schema metadata: the taxonomy is written beside it and the build's reader
+    checks it, so a CSV read against another grasp list fails instead of mislabelling."""
+    from dataset.labels import load_rankings
+    from dataset.taxonomy import Taxonomy
+    from labelling_app import export_rankings
+
+    t = labeller.next()
+    labeller.submit(t, [4, 3, 2, 1, 0])
+    export_rankings(study.db, tmp_path / "r.csv")
+    side = tmp_path / "r.taxonomy.json"
+    assert Taxonomy.load(side) == Taxonomy.default()
+    labels = load_rankings(tmp_path / "r.csv")
+    assert labels.n_rows == 1 and labels.taxonomy == Taxonomy.default()
+    reordered = Taxonomy.from_ids(list(reversed(Taxonomy.default().ids)))
+    with pytest.raises(ValueError, match="taxonomy|grasp"):
+        load_rankings(tmp_path / "r.csv", taxonomy=reordered)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
 def test_csv_export_neutralises_formulas(tmp_path, helpers, app):
     """Manifest values a spreadsheet would run (=HYPERLINK, +, -, @, tab) are text in CSV."""
     import pandas as pd
