@@ -99,7 +99,7 @@ def iter_sources(sessions: str | Path) -> Iterator[SourceRef | SourceProblem]:
 
 
 def _iter_mcap(root: Path) -> Iterator[SourceRef | SourceProblem]:
-    from acquisition.stills import TrialFileError, iter_trial_files, trial_key
+    from dataset.trial_files import TrialFileError, iter_trial_files, trial_key
 
     for path in iter_trial_files(root):
         try:
@@ -151,7 +151,7 @@ def load_source_bytes(ref: SourceRef) -> bytes:
         except OSError as exc:
             raise SourceReadError(f"cannot read image file: {exc.strerror or exc}") from exc
     if ref.kind == "mcap":
-        from acquisition.stills import TrialFileError, read_stills
+        from dataset.trial_files import TrialFileError, read_stills
 
         try:
             stills = read_stills(ref.path, views=("hand",))

@@ -377,7 +377,7 @@ def stage_evaluate(ctx: DemoContext) -> StageResult:
     baseline = _label_frequency_baseline(Path(ctx.state["dataset"]))
     # one prediction through the public predict() path, on a held-out hand still
     hand = next(iter(sorted(Path(ctx.state["recordings"]).rglob("*.mcap"))))
-    from acquisition.stills import read_stills
+    from dataset.trial_files import read_stills
 
     still = next(s for s in read_stills(hand, views=("hand",)))
     img_path = cfg.out / "example_hand_still.jpg"

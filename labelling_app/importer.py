@@ -107,7 +107,7 @@ def _looks_like_recordings(source: Path) -> bool:
 
 
 def _import_recordings(conn, source: Path, report: ImportReport) -> None:
-    from acquisition.stills import iter_stills, iter_trial_files
+    from dataset.trial_files import iter_stills, iter_trial_files
 
     files = {str(p) for p in iter_trial_files(source)}
     accounted: set[str] = set()

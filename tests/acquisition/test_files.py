@@ -28,7 +28,7 @@ from acquisition.inspect import inspect_path
 from acquisition.recorder import RecordingError, record_trial
 from acquisition.recorder.session_file import write_json_atomic
 from acquisition.recover import recover, repair_in_place, scan
-from acquisition.stills import read_stills
+from dataset.trial_files import read_stills
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED_MCAP = ROOT.parent / "shared" / "data" / "mcap"

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from acquisition.recorder import RecordingError, record_session, record_trial
 from acquisition.sim.myo import MyoSimParams
-from acquisition.stills import read_stills
+from dataset.trial_files import read_stills
 from acquisition.sync import ClockModel
 
 TOPICS = {"/eye/image": ("foxglove.CompressedImage", "protobuf"),

@@ -3,7 +3,7 @@
 
 The trial files are written by the recorder's ``acquisition.mcap_io.TrialWriter``
 (``foxglove.CompressedImage`` on ``/hand/still`` and ``/eye/still``, a ``trial`` metadata
-record, events), and the build reads them back through ``acquisition.stills``.
+record, events), and the build reads them back through ``dataset.trial_files``.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from acquisition.stills import read_stills
+from dataset.trial_files import read_stills
 from dataset.validate import validate_dataset
 
 pytestmark = pytest.mark.slow

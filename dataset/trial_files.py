@@ -16,7 +16,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from dataset.ids import CaptureKey
+from .ids import CaptureKey
 
 EYE_STILL = "/eye/still"
 HAND_STILL = "/hand/still"
