@@ -1,0 +1,75 @@
+"""CLI options built from config dataclasses: a default lives in one place."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+
+import pytest
+
+from graspkit.commands.options import add_dataclass_arguments, dataclass_from_args, field_default
+
+
+@dataclass
+class Demo:
+    data: str
+    epochs: int = 10
+    lr: float = 1e-3
+    split: str | None = "auto"
+    window_s: tuple[float, float] = (0.0, 1.5)
+    augment: bool = True
+    resume: bool = False
+    head: str = field(default="a", metadata={"help": "the head", "choices": ("a", "b")})
+    extra: dict = field(default_factory=dict)
+
+
+def parser(**kw) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser()
+    add_dataclass_arguments(p, Demo, exclude=("extra",), **kw)
+    return p
+
+
+def test_options_take_types_and_defaults_from_the_fields():
+    args = parser().parse_args(["--data", "d"])
+    assert dataclass_from_args(Demo, args) == Demo(data="d")
+    args = parser(flags={"resume": "--again"}).parse_args(
+        ["--data", "d", "--epochs", "3", "--lr", "0.5", "--split", "val", "--window-s", "0.1", "2",
+         "--no-augment", "--again", "--head", "b"])
+    assert dataclass_from_args(Demo, args, epochs=4) == Demo(
+        data="d", epochs=4, lr=0.5, split="val", window_s=(0.1, 2.0), augment=False, resume=True, head="b")
+
+
+def test_required_fields_choices_and_unsupported_types():
+    with pytest.raises(SystemExit):
+        parser().parse_args([])
+    with pytest.raises(SystemExit):
+        parser().parse_args(["--data", "d", "--head", "c"])
+    with pytest.raises(TypeError, match="no command-line form"):
+        add_dataclass_arguments(argparse.ArgumentParser(), Demo)
+    with pytest.raises(ValueError, match="no field"):
+        add_dataclass_arguments(argparse.ArgumentParser(), Demo, only=("nope",))
+    assert field_default(Demo, "extra") == {}
+
+
+def _subparser(name: str) -> argparse.ArgumentParser:
+    from graspkit import cli
+
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    return sub.choices[name]
+
+
+def check_defaults(parser: argparse.ArgumentParser, cls, skip=()) -> int:
+    """Every option whose dest is a field of ``cls`` defaults to that field's default."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    checked = 0
+    for action in parser._actions:
+        if action.dest in names and action.dest not in skip:
+            f = next(f for f in dataclasses.fields(cls) if f.name == action.dest)
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                assert action.required, action.dest
+            else:
+                want = field_default(cls, action.dest)
+                assert action.default == (tuple(want) if isinstance(want, list) else want), action.dest
+            checked += 1
+    return checked
