@@ -25,7 +25,12 @@ seen in time; the loss costs put a hidden round of four on a gap whose phase alr
 shows a loss (6 is as likely as 2 lost) rather than on one that shows none.
 
 :class:`FixedLagNumbering` runs the path causally: every index is final once ``hold``
-later packets have arrived (what the recorder writes). :func:`viterbi_numbering` is the
+later packets have arrived (what the recorder writes). While the newest delivery is still
+arriving (a stall's backlog can be longer than ``hold``) its lateness is not charged in
+that decision: only its last packet will say how late it was, and charging the newest one
+(capped, below a loss run but above the step from one lost to five) made a backlog right
+after a single loss the phase shows look like a run of five, final before the packets
+after the backlog could take it back. :func:`viterbi_numbering` is the
 offline path of a whole segment.
 """
 
@@ -183,6 +188,7 @@ class FixedLagNumbering:
         self._t: float | None = None
         self.layers: deque = deque([(self._idx, np.zeros(1, dtype=np.int64))])
         self.n_final = 0  # packets of this segment whose index is final
+        self._open = False
 
     def push(self, u: float, phase: int | None, t_ns: float, bounds=None) -> list[int]:
         """Add one packet (line position, phase, receipt time, order bounds); returns the
@@ -192,6 +198,9 @@ class FixedLagNumbering:
             close = None
         self._idx, self._cost, par = step_layer(self._idx, self._cost, u, phase, self.modulus,
                                                 self.max_late, self.c, close, bounds)
+        # the newest delivery is still open (this packet came with the one before it): its
+        # lateness is that of its last packet, not known yet
+        self._open = close is None and self._u is not None
         self._u, self._t = u, t_ns
         self.layers.append((self._idx, par))
         out = []
@@ -221,7 +230,7 @@ class FixedLagNumbering:
         anc = np.arange(self._idx.size)
         for _li, lp in reversed(layers[1:]):
             anc = lp[anc]
-        best = int(anc[self._best()])
+        best = int(anc[self._best(0.0 if self._open else 1.0)])
         keep = anc == best
         if not keep.all():
             self._idx, self._cost = self._idx[keep], self._cost[keep]

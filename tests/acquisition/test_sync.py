@@ -346,3 +346,15 @@ def test_imu_numbering_in_stalls_reaches_the_oracle():
     bound = 1 - wrong_best / n
     assert bound < 0.999  # the index goal is unreachable here
     assert right / n >= bound - 0.001
+
+
+def test_a_backlog_longer_than_the_hold_after_a_single_loss_keeps_the_numbering():
+    """A stall's backlog (longer than ``hold``) right after a loss the phase shows: while
+    the backlog is still arriving its lateness is not known, so extending the loss by a
+    round of four (to make the backlog look on time) must not be made final."""
+    idx = np.concatenate([np.arange(20), np.arange(21, 300)])  # packet 20 lost
+    t = 10**12 + idx * 10_000_000 + 3_000_000
+    stall = (idx >= 21) & (idx < 90)  # the host reads nothing for 0.7 s, then all at once
+    t[stall] = t[np.flatnonzero(stall)[-1] + 1] - 1_000_000 + np.arange(stall.sum()) * 20_000
+    got, _est = _as_written(t.astype(np.int64), idx % 4, 100.0, 4)
+    assert np.array_equal(got - got[0], idx)
