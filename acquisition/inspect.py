@@ -18,6 +18,8 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from dataset.trial_files import EVENTS, TRIAL_RECORD, device_topic
+
 
 @dataclass
 class TopicInfo:
@@ -92,7 +94,7 @@ def inspect_file(path: str | Path) -> FileInfo:
             schemas, channels = summary.schemas, summary.channels
             for _s, ch, m in reader.iter_messages(log_time_order=False):
                 times.setdefault(ch.id, []).append(m.log_time)
-                if ch.topic == "/events" and ch.message_encoding == "json":
+                if ch.topic == EVENTS and ch.message_encoding == "json":
                     _count_event(m.data, events, lost)
             metas = list(reader.iter_metadata())
             info.attachments = [{"name": a.name, "media_type": a.media_type, "bytes": a.data_size,
@@ -105,7 +107,7 @@ def inspect_file(path: str | Path) -> FileInfo:
             for m in msgs:
                 times.setdefault(m.channel_id, []).append(m.log_time)
                 ch = channels.get(m.channel_id)
-                if ch is not None and ch.topic == "/events" and ch.message_encoding == "json":
+                if ch is not None and ch.topic == EVENTS and ch.message_encoding == "json":
                     _count_event(m.data, events, lost)
     for cid, ch in sorted(channels.items()):
         t = np.sort(np.asarray(times.get(cid, []), dtype=np.int64))
@@ -162,12 +164,12 @@ def sync_flash_offsets(path: str | Path) -> list[float]:
     with open(path, "rb") as f:
         reader = make_reader(f)
         flashes = []
-        for _s, _c, m in reader.iter_messages(topics=["/events"]):
+        for _s, _c, m in reader.iter_messages(topics=[EVENTS]):
             if b'"sync_flash"' in m.data:
                 flashes.append((m.log_time, str(json.loads(m.data).get("stream") or "eye")))
         for ev, cam in flashes:
             times, bright = [], []
-            for _s, _c, m in reader.iter_messages(topics=[f"/{cam}/image"], starting_at=ev - 10**9,
+            for _s, _c, m in reader.iter_messages(topics=[device_topic(cam, "image")], starting_at=ev - 10**9,
                                                   ending_at=ev + 10**9):
                 img = cv2.imdecode(np.frombuffer(CompressedImage.FromString(m.data).data, np.uint8),
                                    cv2.IMREAD_REDUCED_GRAYSCALE_8)
@@ -253,7 +255,7 @@ def format_report(report: dict[str, Any]) -> str:
         for a in fi["attachments"]:
             lines.append(f"  attachment {a['name']} ({a['media_type']}, {a['bytes']} bytes)")
         for name, md in fi["metadata"].items():
-            if name not in ("session", "trial", "trial_summary"):  # a device's record
+            if name not in ("session", TRIAL_RECORD, "trial_summary"):  # a device's record
                 md = {k: v for k, v in md.items() if not k.startswith("clock.")}
             shown = ", ".join(f"{k}={v}" for k, v in list(md.items())[:12])
             lines.append(f"  metadata {name}: {shown}")

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from acquisition import mcap_io as mio
+from dataset.trial_files import device_topic
 
 DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 LOG_TOPIC = "/live/log"
@@ -247,7 +248,7 @@ class LiveSink:
         from foxglove import Channel, Schema
 
         for topic, schema in (*topics, (mio.EVENTS, "graspkit.Event"),
-                              *((f"/{n}/status", STATUS_SCHEMA["title"]) for n, _d in devices)):
+                              *((device_topic(n, "status"), STATUS_SCHEMA["title"]) for n, _d in devices)):
             if topic in self._channels:
                 continue
             if schema == "foxglove.CompressedImage":
@@ -406,10 +407,10 @@ class LiveSink:
             self._last_drop[name] = drop
             if st.get("error"):
                 self._log_line(f"device error: {st['error']}", lv.Error, name, now_ns)
-            ch = self._channels.get(f"/{name}/status")
-            if ch is not None and f"/{name}/status" in self._wanted:
+            ch = self._channels.get(device_topic(name, "status"))
+            if ch is not None and device_topic(name, "status") in self._wanted:
                 ch.log(json.dumps(st, separators=(",", ":")).encode(), log_time=now_ns)
-                self.sent[f"/{name}/status"] = self.sent.get(f"/{name}/status", 0) + 1
+                self.sent[device_topic(name, "status")] = self.sent.get(device_topic(name, "status"), 0) + 1
 
 
 _FDS: bytes | None = None

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from acquisition.config import DevicesConfig, load_config
+from dataset.trial_files import EVENTS, device_topic
 
 LAYOUT_FILE = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "graspkit-layout.json"
 _CAMERA, _STILLS, _ARMBAND = ("webcam",), ("gopro", "gopro-legacy"), ("myo",)
@@ -57,11 +58,11 @@ def layout_for(config: DevicesConfig | None = None) -> dict[str, Any]:
     bands = [n for n, c in config.devices.items() if c.type in _ARMBAND]
     video = []
     for n in cams:
-        by[f"Image!{n}-video"] = {"imageMode": {"imageTopic": f"/{n}/image"}, "foxglovePanelTitle": f"{n} video"}
+        by[f"Image!{n}-video"] = {"imageMode": {"imageTopic": device_topic(n, "image")}, "foxglovePanelTitle": f"{n} video"}
         video.append(f"Image!{n}-video")
     still_ids = []
     for n in stills:
-        by[f"Image!{n}-still"] = {"imageMode": {"imageTopic": f"/{n}/still"}, "foxglovePanelTitle": f"{n} still"}
+        by[f"Image!{n}-still"] = {"imageMode": {"imageTopic": device_topic(n, "still")}, "foxglovePanelTitle": f"{n} still"}
         still_ids.append(f"Image!{n}-still")
     signals = []
     for n in bands:
@@ -75,13 +76,13 @@ def layout_for(config: DevicesConfig | None = None) -> dict[str, Any]:
                               "column", 62))
     by["Log!live"] = {"topicToRender": "/live/log", "minLogLevel": 1, "fontSize": 11,
                       "foxglovePanelTitle": "events and warnings"}
-    by["RawMessages!events"] = {"topicPath": "/events", "diffEnabled": False, "diffMethod": "custom",
+    by["RawMessages!events"] = {"topicPath": EVENTS, "diffEnabled": False, "diffMethod": "custom",
                                 "diffTopicPath": "", "showFullMessageForDiff": False, "expansion": "all",
                                 "foxglovePanelTitle": "last event"}
     status_ids = []
     for n in config.devices:
         pid = f"RawMessages!{n}-status"
-        by[pid] = {"topicPath": f"/{n}/status", "diffEnabled": False, "diffMethod": "custom", "diffTopicPath": "",
+        by[pid] = {"topicPath": device_topic(n, "status"), "diffEnabled": False, "diffMethod": "custom", "diffTopicPath": "",
                    "showFullMessageForDiff": False, "expansion": "all", "foxglovePanelTitle": f"{n} status"}
         status_ids.append(pid)
     left = _split(_chain(video, "row"), _chain(still_ids, "row"), "column", 60) if video and still_ids else (

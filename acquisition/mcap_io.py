@@ -25,8 +25,15 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.writer import CompressionType, IndexType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
-EYE_IMAGE, EYE_STILL, HAND_STILL = "/eye/image", "/eye/still", "/hand/still"
-MYO_EMG, MYO_IMU, EVENTS = "/myo/emg", "/myo/imu", "/events"
+from dataset.trial_files import (
+    EVENTS,
+    EYE_IMAGE,
+    EYE_STILL,
+    HAND_STILL,
+    MYO_EMG,
+    MYO_IMU,
+)
+
 IMAGE_TOPICS = (EYE_IMAGE, EYE_STILL, HAND_STILL)
 JSON_TOPICS = (MYO_EMG, MYO_IMU, EVENTS)
 # the topics of the study's default roles, as (topic, schema name); a recorder with other

@@ -52,6 +52,8 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap.writer import CompressionType, IndexType, Writer
 
+from dataset.trial_files import EVENTS
+
 LIBRARY = "graspkit-recover/0.1"
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, body length
@@ -435,7 +437,7 @@ def repair_in_place(path: str | Path, *, extra_events: list[dict] | None = None,
                        f"{sc.size - sc.cut} bytes after byte {sc.cut} cut off"})
     events += list(extra_events or [])
     if events:
-        ev = [cid for cid, ch in sorted(sc.channels.items()) if ch.topic == "/events"]
+        ev = [cid for cid, ch in sorted(sc.channels.items()) if ch.topic == EVENTS]
         new: list = []
         if ev:
             cid = ev[0]
@@ -444,7 +446,7 @@ def repair_in_place(path: str | Path, *, extra_events: list[dict] | None = None,
             cid = max(channels, default=0) + 1
             schemas[sid] = Schema(id=sid, name="graspkit.Event", encoding="jsonschema",
                                   data=json.dumps({"type": "object"}).encode())
-            channels[cid] = Channel(id=cid, topic="/events", message_encoding="json", schema_id=sid, metadata={})
+            channels[cid] = Channel(id=cid, topic=EVENTS, message_encoding="json", schema_id=sid, metadata={})
             new = [schemas[sid], channels[cid]]
         chunks.append(_events_record(cid, sc.end_ns, events, b, at, new))
         counts[cid] = counts.get(cid, 0) + len(events)
@@ -577,7 +579,7 @@ def _rewrite(src: Path, dst: Path, extra_events: list[dict] | None) -> RecoverRe
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
-                if rec.topic == "/events":
+                if rec.topic == EVENTS:
                     events_channel_old = rec.id
 
         for rec, off, err in _records(src):
@@ -620,7 +622,7 @@ def _rewrite(src: Path, dst: Path, extra_events: list[dict] | None) -> RecoverRe
             else:
                 sid = w.register_schema("graspkit.Event", "jsonschema",
                                         json.dumps({"type": "object"}).encode())
-                cid = w.register_channel("/events", "json", sid)
+                cid = w.register_channel(EVENTS, "json", sid)
             for e in events:
                 w.add_message(cid, last_time, json.dumps(e).encode(), last_time)
         w.finish()

@@ -1,5 +1,6 @@
 """Read the static-capture stills back out of recorded trial files.
 
+The topic names are defined here, once, for the recorder that writes them and every reader.
 This is the public door from recordings to the later stages: the labelling app imports
 ``/eye/still`` photos and the dataset build imports ``/hand/still`` photos through it,
 without knowing anything else about how a trial is written. It relies only on the file
@@ -18,8 +19,23 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from .ids import CaptureKey
 
-EYE_STILL = "/eye/still"
-HAND_STILL = "/hand/still"
+TRIAL_RECORD = "trial"  # the metadata record naming the capture
+EVENTS = "/events"
+
+
+def device_topic(device: str, stream: str) -> str:
+    """A device stream's topic: ``/<device>/<stream>`` (``/eye/image``, ``/myo/emg``)."""
+    return f"/{device}/{stream}"
+
+
+def device_of(topic_name: str) -> str:
+    """The device a ``/<device>/<stream>`` topic belongs to."""
+    return topic_name.strip("/").split("/", 1)[0]
+
+
+# the topics of the study's default roles (DESIGN.md "Recording files")
+EYE_IMAGE, EYE_STILL, HAND_STILL = device_topic("eye", "image"), device_topic("eye", "still"), device_topic("hand", "still")
+MYO_EMG, MYO_IMU = device_topic("myo", "emg"), device_topic("myo", "imu")
 
 
 @dataclass(frozen=True)
@@ -47,7 +63,7 @@ def trial_key(path: str | Path) -> CaptureKey:
         with open(path, "rb") as f:
             reader = make_reader(f)
             for m in reader.iter_metadata():
-                if m.name == "trial":
+                if m.name == TRIAL_RECORD:
                     md = m.metadata
                     return CaptureKey(md["session_id"], md["object_id"], md["orientation"], int(md.get("trial", 0)))
     except TrialFileError:

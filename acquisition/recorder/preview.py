@@ -19,6 +19,7 @@ from acquisition import mcap_io as mio
 from acquisition.config import DevicesConfig
 from acquisition.devices.base import DeviceError, host_now_ns
 from acquisition.factory import DeviceSet
+from dataset.trial_files import device_topic
 
 from .status_line import _status
 from .trial import _Call, trial_topics
@@ -73,7 +74,7 @@ def preview(devices: DeviceSet, live, *, config: DevicesConfig | None = None, du
         for n, cam in devices.cameras:
             f = cam.latest()
             if f is not None:
-                w.image(f"/{n}/still", f.data, f.host_ns, f.host_ns, frame_id=n, fmt=f.format)
+                w.image(device_topic(n, "still"), f.data, f.host_ns, f.host_ns, frame_id=n, fmt=f.format)
         for n, d in devices.still_cameras:
             pending.append((n, _Call(d.capture)))
         w.event("static_capture", host_now_ns(), detail="preview: stills asked")
@@ -96,7 +97,7 @@ def preview(devices: DeviceSet, live, *, config: DevicesConfig | None = None, du
                     pending.remove(item)
                     try:
                         s = call.result()
-                        w.image(f"/{name}/still", s.data, s.capture_ns or s.host_ns, s.host_ns, frame_id=name,
+                        w.image(device_topic(name, "still"), s.data, s.capture_ns or s.host_ns, s.host_ns, frame_id=name,
                                 fmt=s.format)
                     except Exception as exc:  # noqa: BLE001 - a missed still is only a warning
                         w.event("error", host_now_ns(), stream=name, detail=f"preview still failed: {exc}")

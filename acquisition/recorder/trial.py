@@ -25,6 +25,7 @@ from acquisition.config import DevicesConfig, RecorderSettings
 from acquisition.devices.base import FLASH, VIBRATE, VIDEO, DeviceError, host_now_ns
 from acquisition.factory import DeviceSet
 from dataset.ids import CaptureKey
+from dataset.trial_files import TRIAL_RECORD, device_topic
 
 from .results import RecordingError, TrialResult
 from .session_file import (
@@ -137,7 +138,7 @@ def record_trial(devices: DeviceSet, out_root: str | Path, session_id: str, obje
     w.metadata("session", {"session_id": session_id, "participant": session.get("participant", ""),
                            "wall_ns0": anchor.wall_ns0, "mono_ns0": anchor.mono_ns0,
                            "simulated": ",".join(sorted(devices.simulated))})
-    w.metadata("trial", {"session_id": session_id, "object_id": object_id, "orientation": orientation,
+    w.metadata(TRIAL_RECORD, {"session_id": session_id, "object_id": object_id, "orientation": orientation,
                          "trial": str(trial), "capture_id": key.capture_id,
                          "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started))})
     w.flush()
@@ -230,10 +231,10 @@ def record_trial(devices: DeviceSet, out_root: str | Path, session_id: str, obje
                 last = st.camera(n).last
                 t = (st.camera(n).stream.clock.time_of(last[1]) if last is not None and last[0] == f.seq
                      else f.host_ns - config.value(n, "latency_ms", 0.0) * 1e6)
-                w.image(f"/{n}/still", f.data, t, f.host_ns, frame_id=n, fmt=f.format, seq=f.seq or 0)
+                w.image(device_topic(n, "still"), f.data, t, f.host_ns, frame_id=n, fmt=f.format, seq=f.seq or 0)
                 detail[f"{n}_seq"] = f.seq
             for n, still in shots.items():
-                w.image(f"/{n}/still", still.data, still.capture_ns or still.host_ns, still.host_ns,
+                w.image(device_topic(n, "still"), still.data, still.capture_ns or still.host_ns, still.host_ns,
                         frame_id=n, fmt=still.format, seq=still.seq or 0)
                 detail[f"{n}_file"] = still.filename
                 detail[f"{n}_uncertainty_ms"] = still.capture_uncertainty_ns / 1e6

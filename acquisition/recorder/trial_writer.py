@@ -14,6 +14,7 @@ from acquisition.devices.base import host_now_ns
 from acquisition.factory import DeviceSet
 from acquisition.sync import OnlineClock, frame_drops
 from dataset.ids import CaptureKey
+from dataset.trial_files import device_topic
 
 from .results import TrialResult
 from .status_line import _Stream
@@ -39,7 +40,7 @@ class _Camera:
 
     def __init__(self, name: str, dev, latency_ms: float, fps: float):
         self.name, self.dev = name, dev
-        self.topic = f"/{name}/image"
+        self.topic = device_topic(name, "image")
         self.stream = _Stream(f"{name}/image", name, OnlineClock(f"{name}/image", fps, latency_ns=latency_ms * 1e6))
         self.frame_times: list[int] = []
         self.frame_seq: list[int] = []
@@ -176,7 +177,7 @@ class _Trial:
     def flush_band(self, band: _Armband, keep: bool = False) -> None:
         half = 1e9 / 200.0
         emg, imu = band.emg.clock, band.imu.clock
-        t_emg, t_imu = f"/{band.name}/emg", f"/{band.name}/imu"
+        t_emg, t_imu = device_topic(band.name, "emg"), device_topic(band.name, "imu")
 
         def write_emg(idx: int, p) -> None:  # a packet is complete at its second sample
             self.w.json_text(t_emg, emg_json(idx, p.characteristic, p.samples), emg.time_of(idx) - half,
