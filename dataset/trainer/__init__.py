@@ -8,10 +8,14 @@ modules do.
 
 Modules:
 
-``train``       :class:`~dataset.trainer.train.TrainConfig` and :func:`~dataset.trainer.train.train`
+``config``      :class:`~.config.TrainConfig`, :class:`~.config.SignalTrainConfig` and the
+                names they accept (torch-free: the CLI reads its defaults here)
+``train``       :func:`~.train.train`: ``train_one_epoch``, ``evaluate``, checkpoint, per epoch
+``run_files``   run.json, metrics.jsonl and the checkpoint format; the one checkpoint loader
 ``models``      backbones (any torchvision classification model) with n grasp outputs
 ``torch_data``  the PyTorch dataset over the Parquet shards
-``evaluate``    metrics of a run on a split
+``metrics``     the metrics of scores against rankings (pure NumPy)
+``evaluate``    a run's metrics on a split (writes RUN/eval/SPLIT/)
 ``predict``     grasp probabilities for new images
 ``sweep``       the paper's hyper-parameter grid
 ``plots``       PNG figures of a run

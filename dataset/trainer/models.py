@@ -25,9 +25,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-BACKBONES = ("googlenet", "inception_v3", "resnet50", "resnet18", "mobilenet_v3_small", "tiny")
-PAPER_BACKBONES = ("googlenet", "inception_v3", "resnet50")
-HEADS = ("logworth", "sigmoid")
+from .config import BACKBONES, HEADS
+from .run_files import CHECKPOINT_FORMAT, load_checkpoint_file
+
 #: smallest input each backbone accepts (Inception-v3's stride pattern needs 75 px)
 MIN_SIZE = {"inception_v3": 75, "googlenet": 32}
 
@@ -94,9 +94,8 @@ def _last_linear(model: nn.Module) -> tuple[nn.Module, str]:
     raise TypeError(f"do not know the last layer of {type(model).__name__}")
 
 
-def _load_backbone_file(model: nn.Module, path: Path) -> None:
+def _load_backbone_state(model: nn.Module, obj, path: Path) -> None:
     """Load a torchvision-format state dict; the 1000-way classifier may differ in shape."""
-    obj = torch.load(path, map_location="cpu", weights_only=True)
     state = obj.get("state_dict", obj) if isinstance(obj, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"{path} is not a state dict of tensors (torch.save(model.state_dict(), path))")
@@ -133,11 +132,11 @@ class GraspNet(nn.Module):
                     f"--weights {weights}: no such file; use 'none', 'imagenet' or a path to a "
                     f"state dict"
                 )
-            obj = torch.load(path, map_location="cpu", weights_only=False)
-            if isinstance(obj, dict) and obj.get("format") == "graspkit.checkpoint":
+            obj = load_checkpoint_file(path)
+            if isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT:
                 checkpoint_state = obj["model"]
             else:
-                _load_backbone_file(net, path)
+                _load_backbone_state(net, obj, path)
         parent, attr = _last_linear(net)
         old = getattr(parent, attr)
         setattr(parent, attr, nn.Linear(old.in_features, n))

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..taxonomy import Taxonomy
+from .run_files import read_metrics, read_run_json
 
 
 def _plt():
@@ -142,12 +143,11 @@ def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarra
 def write_run_plots(run_dir: str | Path, split: str = "test", n_samples: int = 6, seed: int = 0) -> list[Path]:
     """Curves from metrics.jsonl, and (after ``evaluate_run``) reliability and samples."""
     from .. import plackett_luce as pl
-    from .train import read_metrics
 
     run_dir = Path(run_dir)
     plots = run_dir / "plots"
     written = []
-    run = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").is_file() else {}
+    run = read_run_json(run_dir)
     history = read_metrics(run_dir)
     if history:
         written.append(plot_training_curves(history, plots / "training_curves.png", run.get("chance")))

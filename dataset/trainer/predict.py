@@ -15,39 +15,11 @@ import numpy as np
 from .. import plackett_luce as pl
 from ..shard_reader import decode_image, preprocess, read_image_file
 from ..taxonomy import Taxonomy
-
-CHECKPOINT_FORMAT = "graspkit.checkpoint"
-
-
-def checkpoint_path(run: str | Path, which: str = "best") -> Path:
-    """``RUN`` (a run folder) or a ``.pt`` file -> the checkpoint file."""
-    run = Path(run)
-    if run.is_file():
-        return run
-    if not run.is_dir():
-        raise FileNotFoundError(f"run {run} not found: pass the --out folder of `graspkit train`")
-    path = run / f"{which}.pt"
-    if not path.is_file():
-        other = [p.name for p in run.glob("*.pt")]
-        raise FileNotFoundError(f"{path} not found (checkpoints in {run}: {other or 'none'}); "
-                                f"has the run finished an epoch?")
-    return path
-
-
-def read_checkpoint(path: str | Path, device="cpu") -> dict:
-    import torch
-
-    try:
-        ckpt = torch.load(path, map_location=device, weights_only=False)
-    except Exception as exc:
-        raise ValueError(f"{path} is not a readable checkpoint ({exc})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a graspkit checkpoint (no format={CHECKPOINT_FORMAT!r})")
-    return ckpt
+from .run_files import checkpoint_path, read_checkpoint
 
 
 def load_checkpoint(run: str | Path, which: str = "best", device: str = "cpu"):
-    """(model in eval mode on ``device``, checkpoint dict)."""
+    """(model in eval mode on ``device``, checkpoint dict) of a run folder or ``.pt`` file."""
     from .models import build_model
 
     ckpt = read_checkpoint(checkpoint_path(run, which), device="cpu")

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,34 +32,15 @@ import numpy as np
 from .. import plackett_luce as pl
 from ..schema_trials import TRIALS_DIR
 from ..shard_reader import load_info, taxonomy_of
-from .evaluate import evaluate_scores
+from . import run_files
+from .config import MODALITIES, SignalTrainConfig
+from .metrics import evaluate_scores
+from .run_files import SIGNAL_CHECKPOINT_FORMAT
 
-MODALITIES = ("image", "emg", "imu", "image+emg")
 SIGNAL_COLUMNS = ["capture_id", "hand_image_id", "split", "emg", "emg_time_s", "emg_valid",
                   "imu_quaternion", "imu_accel_g", "imu_gyro_dps", "imu_time_s", "imu_valid",
                   "rankings"]
-FORMAT = "graspkit.signal-checkpoint"
-
-
-@dataclass
-class SignalTrainConfig:
-    data: str
-    out: str
-    modality: str = "emg"  # emg | imu | image+emg
-    epochs: int = 40
-    lr: float = 3e-3
-    batch_size: int = 16
-    weight_decay: float = 1e-4
-    seed: int = 0
-    window_s: tuple[float, float] = (0.0, 1.5)
-    width: int = 32
-    image_run: str | None = None  # image+emg: a trained image run (else one is trained)
-    image_epochs: int = 5  # image+emg without --image-run
-    image_backbone: str = "tiny"
-    device: str = "cpu"
-    patience: int = 10
-    progress: bool = True
-    extra: dict = field(default_factory=dict)
+FORMAT = SIGNAL_CHECKPOINT_FORMAT
 
 
 # ---------------------------------------------------------------------------------------
@@ -283,8 +264,7 @@ def train_signals(cfg: SignalTrainConfig) -> dict:
 
     rng = np.random.default_rng(cfg.seed)
     best, best_epoch, history, since = math.inf, -1, [], 0
-    metrics = out / "metrics.jsonl"
-    metrics.write_text("")
+    run_files.rewrite_metrics(out, [])
     for epoch in range(cfg.epochs):
         order = rng.permutation(len(tr.ids))
         total, count = 0.0, 0
@@ -304,11 +284,10 @@ def train_signals(cfg: SignalTrainConfig) -> dict:
             rec["val_nll"] = nll(va, img_va)
         key = rec.get("val_nll", rec["train_nll"])
         history.append(rec)
-        with open(metrics, "a") as f:
-            f.write(json.dumps(rec) + "\n")
+        run_files.append_metrics(out, rec)
         if key < best - 1e-4:
             best, best_epoch, since = key, epoch, 0
-            torch.save({"format": FORMAT, "state": net.state_dict(),
+            run_files.save_checkpoint({"format": FORMAT, "state": net.state_dict(),
                         "fusion_w": model.w.detach().clone() if fusion else None,
                         "in_ch": tr.x[sig].shape[1], "n": tax.n, "epoch": epoch}, out / "best.pt")
         else:
@@ -318,20 +297,17 @@ def train_signals(cfg: SignalTrainConfig) -> dict:
         if cfg.progress:
             print(f"epoch {epoch}: " + ", ".join(f"{k} {v:.4f}" for k, v in rec.items() if k != "epoch"),
                   file=sys.stderr)
-    run = {"format": FORMAT, "modality": cfg.modality, "config": {**asdict(cfg), "window_s": list(cfg.window_s)},
+    run = {"format": FORMAT, "modality": cfg.modality, "config": cfg.to_dict(),
            "taxonomy": tax.to_dict(), "data": str(Path(cfg.data).resolve()),
            "image_run": str(image_run.resolve()) if image_run else None,
            "best_epoch": best_epoch, "best_nll": best, "epochs_completed": len(history)}
-    (out / "run.json").write_text(json.dumps(run, indent=2) + "\n")
+    run_files.write_run_json(out, run)
     return run
 
 
 def is_signal_run(run_dir: str | Path) -> bool:
-    p = Path(run_dir) / "run.json"
-    if not p.is_file():
-        return False
     try:
-        return json.loads(p.read_text()).get("format") == FORMAT
+        return run_files.read_run_json(run_dir).get("format") == FORMAT
     except ValueError:
         return False
 
@@ -361,13 +337,15 @@ def evaluate_trials_run(run_dir: str | Path, split: str = "test", data: str | Pa
     from ..taxonomy import Taxonomy
 
     run_dir = Path(run_dir)
-    run = json.loads((run_dir / "run.json").read_text())
+    run = run_files.read_run_json(run_dir)
+    if not run:
+        raise FileNotFoundError(f"{run_dir / run_files.RUN_JSON} not found; is {run_dir} a training run?")
     data = Path(data or run["data"])
     tax = Taxonomy.from_dict(run["taxonomy"])
     cfg = run["config"]
     sig = _signal_of(run["modality"])
     ts = load_trials(data, split, [sig], tax.n, tuple(cfg["window_s"]))
-    ck = torch.load(run_dir / "best.pt", map_location="cpu", weights_only=False)
+    ck = run_files.load_checkpoint_file(run_dir / "best.pt", expect=FORMAT)
     net = build_signal_net(ck["in_ch"], ck["n"], cfg["width"])
     net.load_state_dict(ck["state"])
     net.eval()

@@ -16,8 +16,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from .models import PAPER_BACKBONES
-from .train import TrainConfig
+from .config import PAPER_BACKBONES, TrainConfig
 
 PAPER_LRS = (1e-5, 1e-4, 1e-3)
 PAPER_L2 = (0.0002, 0.002, 0.02)

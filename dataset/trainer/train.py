@@ -6,7 +6,9 @@ image's rankings (all its labellers) enter the loss; the loss is the mean NLL pe
 image/ranking pair over the *global* batch, which makes a ``torchrun`` run with k ranks
 compute the same gradient as one process with k times the batch.
 
-Files in the run folder (``--out RUN``):
+The pieces, as in the reference: :func:`load_data`, :func:`make_engine` (model, optimiser,
+schedule, AMP), :func:`resume`, then per epoch :func:`train_one_epoch` and :func:`evaluate`,
+and a checkpoint. Files in the run folder (``--out RUN``; formats in :mod:`.run_files`):
 
 ``run.json``        config, taxonomy, dataset fingerprint, chance levels
 ``metrics.jsonl``   one line per epoch: train/val NLL, val AO, top-1, Kendall tau, lr, speed
@@ -25,14 +27,13 @@ and ``best.pt`` from the last good epoch stay as they were.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import random
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,51 +44,20 @@ from tqdm import tqdm
 from .. import plackett_luce as pl
 from ..ranking import average_overlap_chance
 from ..shard_reader import dataset_fingerprint, load_info, scan_split, taxonomy_of
-from .evaluate import evaluate_scores, score_split
+from ..taxonomy import Taxonomy
+from . import run_files
+from .config import SCHEDULES, TrainConfig
+from .evaluate import score_split
+from .metrics import evaluate_scores
 from .models import build_model, check_image_size
-from .predict import CHECKPOINT_FORMAT, read_checkpoint
 from .torch_data import ShardRankingDataset, make_loader
+
+__all__ = ["TrainConfig", "TrainResult", "TrainingDiverged", "evaluate", "lr_factor", "train",
+           "train_one_epoch"]
 
 
 class TrainingDiverged(RuntimeError):
     """The loss became NaN/inf or exploded; the last good checkpoint was kept."""
-
-
-@dataclass
-class TrainConfig:
-    data: str
-    out: str
-    backbone: str = "resnet18"
-    weights: str = "none"  # none | imagenet | PATH
-    head: str = "logworth"  # logworth | sigmoid (the paper's)
-    epochs: int = 10
-    lr: float = 1e-3
-    batch_size: int = 32  # per process
-    weight_decay: float = 0.0  # L2 coefficient (the paper's "L2")
-    optimizer: str = "adam"  # adam | sgd (momentum 0.9) | adamw
-    schedule: str = "constant"  # constant | cosine (warm-up, then cosine decay per step)
-    warmup_epochs: float = 0.0  # cosine only: linear warm-up from lr/10 over this many epochs
-    min_lr_ratio: float = 0.0  # cosine only: the last step's lr as a share of lr
-    image_size: int = 224
-    augment: bool = True
-    device: str = "auto"  # auto | cpu | cuda | cuda:N
-    workers: int = 2
-    seed: int = 0
-    amp: bool = True  # mixed precision on CUDA only
-    patience: int = 5  # early stopping on val NLL; 0 disables
-    min_delta: float = 1e-4
-    train_split: str = "train"
-    val_split: str | None = "auto"  # auto: "validation" or "val", whichever exists; None: none
-    resume: bool = False
-    max_steps_per_epoch: int | None = None  # for smoke tests and benchmarks
-    max_loss: float | None = None  # "exploding": default 100 x the chance NLL
-    progress: bool = True
-    plots: bool = True
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
 
 
 @dataclass
@@ -172,9 +142,6 @@ def make_optimizer(cfg: TrainConfig, params):
     raise ValueError(f"unknown optimizer {cfg.optimizer!r}; use adam, sgd or adamw")
 
 
-SCHEDULES = ("constant", "cosine")
-
-
 def lr_factor(schedule: str, step: int, total_steps: int, warmup_steps: int = 0,
               min_ratio: float = 0.0) -> float:
     """The learning rate of optimiser step ``step`` (0-based) as a share of ``lr``.
@@ -204,12 +171,6 @@ def make_scheduler(cfg: TrainConfig, optimizer, steps_per_epoch: int):
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _all_sum(values: list[float], device, world: int) -> list[float]:
     if world == 1:
         return values
@@ -232,6 +193,183 @@ def _check_config(cfg: TrainConfig) -> None:
         raise ValueError(f"--warmup-epochs must be >= 0 and --min-lr-ratio in [0, 1], got "
                          f"{cfg.warmup_epochs} and {cfg.min_lr_ratio}")
     check_image_size(cfg.backbone, cfg.image_size)
+
+
+def _chance(n: int) -> dict:
+    return {"nll": pl.chance_nll(n), "ao": average_overlap_chance(n) if n <= 9 else None, "top1": 1.0 / n}
+
+
+# ---------------------------------------------------------------------------------------
+# the pieces of a run: data, model and optimiser, progress (what a checkpoint resumes)
+# ---------------------------------------------------------------------------------------
+@dataclass
+class RunData:
+    path: Path
+    taxonomy: Taxonomy
+    fingerprint: str
+    train: ShardRankingDataset
+    val: ShardRankingDataset | None
+
+
+@dataclass
+class Engine:
+    """The model and what steps it: optimiser, per-step schedule, AMP scaler and context."""
+
+    model: torch.nn.Module  # the bare model (checkpoints, validation)
+    net: torch.nn.Module  # what the training step calls (the model, or DDP around it)
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LRScheduler
+    scaler: torch.amp.GradScaler
+    device: torch.device
+    autocast: object  # () -> context manager
+    world: int = 1
+
+
+@dataclass
+class Progress:
+    epoch: int = 0  # the last finished epoch
+    best_nll: float = math.inf
+    best_epoch: int = 0
+    bad_epochs: int = 0
+    history: list[dict] = field(default_factory=list)
+
+
+def load_data(cfg: TrainConfig, rank: int, world: int) -> RunData:
+    data = Path(cfg.data)
+    info = load_info(data)
+    tax = taxonomy_of(info)
+    fingerprint = dataset_fingerprint(data)
+    train_index = scan_split(data, cfg.train_split, tax)
+    val_split = resolve_val_split(data, cfg.val_split, rank == 0)
+    val_index = scan_split(data, val_split, tax) if val_split else None
+    train_ds = ShardRankingDataset(
+        data, cfg.train_split, batch_size=cfg.batch_size, image_size=cfg.image_size,
+        shuffle=True, train_transforms=cfg.augment, seed=cfg.seed, rank=rank,
+        world_size=world, index=train_index,
+    )
+    if len(train_ds) == 0:
+        raise ValueError(f"split {cfg.train_split!r} has {train_index.n_samples} samples: fewer "
+                         f"than one batch per process; lower --batch-size")
+    val_ds = (ShardRankingDataset(data, val_split, batch_size=cfg.batch_size,
+                                  image_size=cfg.image_size, index=val_index)
+              if val_index is not None else None)
+    return RunData(data, tax, fingerprint, train_ds, val_ds)
+
+
+def make_engine(cfg: TrainConfig, n: int, device: torch.device, steps_per_epoch: int) -> Engine:
+    model = build_model(cfg.backbone, n, head=cfg.head, weights=cfg.weights).to(device)
+    optimizer = make_optimizer(cfg, model.parameters())
+    scheduler = make_scheduler(cfg, optimizer, steps_per_epoch)
+    use_amp = cfg.amp and device.type == "cuda"
+    amp_dtype = torch.bfloat16 if use_amp and torch.cuda.is_bf16_supported() else torch.float16
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
+    autocast = (lambda: torch.autocast("cuda", dtype=amp_dtype)) if use_amp else contextlib.nullcontext
+    return Engine(model, model, optimizer, scheduler, scaler, device, autocast)
+
+
+def _distribute(engine: Engine, world: int) -> None:
+    """Wrap the model in DDP (with synchronised BatchNorm on GPUs) for ``world`` > 1."""
+    engine.world = world
+    if world == 1:
+        return
+    net = engine.model
+    if engine.device.type == "cuda":
+        net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(net)
+    engine.net = torch.nn.parallel.DistributedDataParallel(
+        net, device_ids=[engine.device.index] if engine.device.type == "cuda" else None)
+
+
+def resume(engine: Engine, cfg: TrainConfig, data: RunData, steps_per_epoch: int, last_path: Path) -> Progress:
+    """Weights, optimiser, schedule, scaler and RNG from ``last.pt``; the run's progress."""
+    if not last_path.is_file():
+        raise FileNotFoundError(f"--resume: {last_path} not found; start without --resume")
+    ckpt = run_files.read_checkpoint(last_path)
+    _check_resume(ckpt, cfg, data.taxonomy, data.fingerprint, data.path)
+    engine.model.load_state_dict(ckpt["model"])
+    optimizer = engine.optimizer
+    optimizer.load_state_dict(ckpt["optimizer"])
+    for g in optimizer.param_groups:  # a resumed run may change lr / weight decay
+        g["initial_lr"], g["weight_decay"] = cfg.lr, cfg.weight_decay
+    _restore_schedule(engine.scheduler, ckpt, cfg.lr, steps_per_epoch)
+    if ckpt.get("scaler"):
+        engine.scaler.load_state_dict(ckpt["scaler"])
+    torch.set_rng_state(ckpt["rng"]["torch"])
+    return Progress(ckpt["epoch"], ckpt["best_val_nll"], ckpt["best_epoch"], ckpt["bad_epochs"],
+                    list(ckpt["history"]))
+
+
+def _restore_schedule(scheduler, ckpt: dict, lr: float, steps_per_epoch: int) -> None:
+    """The schedule goes on from the step it reached (a run saved before schedules existed
+    counts its finished epochs); a changed --epochs stretches what is left."""
+    done_steps = (ckpt.get("scheduler") or {}).get("last_epoch", ckpt["epoch"] * steps_per_epoch)
+    groups = scheduler.optimizer.param_groups
+    scheduler.base_lrs = [lr] * len(groups)
+    scheduler.last_epoch = done_steps
+    for g, f in zip(groups, scheduler.lr_lambdas, strict=True):
+        g["lr"] = lr * f(done_steps)
+
+
+# ---------------------------------------------------------------------------------------
+# one epoch of training, one pass of validation (torchvision's train_one_epoch / evaluate)
+# ---------------------------------------------------------------------------------------
+def train_one_epoch(engine: Engine, dataset: ShardRankingDataset, epoch: int, cfg: TrainConfig, *,
+                    steps: int, max_loss: float, n_grasps: int, kept: str, show: bool = True) -> dict:
+    """Step through ``steps`` batches of ``dataset``; returns the epoch's metrics row.
+
+    Raises :class:`TrainingDiverged` before applying a step whose NLL (over the global
+    batch) is not finite or above ``max_loss``; ``kept`` says which checkpoint survives.
+    """
+    device, optimizer = engine.device, engine.optimizer
+    engine.net.train()
+    dataset.set_epoch(epoch)
+    loader = make_loader(dataset, workers=cfg.workers, pin_memory=device.type == "cuda")
+    bar = tqdm(total=steps, desc=f"epoch {epoch}/{cfg.epochs}", disable=not show, file=sys.stderr, leave=False)
+    nll_total = count_total = 0.0
+    images = 0
+    t0 = time.perf_counter()
+    lr_start = optimizer.param_groups[0]["lr"]
+    for step, batch in enumerate(loader):
+        if step >= steps:
+            break
+        loss, nll_sum, count = batch_loss(engine.net, batch, device, engine.world, engine.autocast())
+        g_nll, g_count = _all_sum([float(nll_sum), float(count)], device, engine.world)
+        step_nll = g_nll / max(g_count, 1.0)
+        if not math.isfinite(step_nll) or step_nll > max_loss:
+            bar.close()
+            raise TrainingDiverged(
+                f"loss {'is ' + str(step_nll) if not math.isfinite(step_nll) else f'exploded to {step_nll:.4g}'} "
+                f"at epoch {epoch}, step {step + 1} (chance NLL {pl.chance_nll(n_grasps):.3f}); "
+                f"training stopped before applying it. Kept: {kept}. Lower --lr "
+                f"(now {cfg.lr:g}) or check the data, then --resume."
+            )
+        optimizer.zero_grad(set_to_none=True)
+        engine.scaler.scale(loss).backward()
+        engine.scaler.step(optimizer)
+        engine.scaler.update()
+        engine.scheduler.step()
+        nll_total += g_nll
+        count_total += g_count
+        images += batch["global_size"]
+        bar.update(1)
+        bar.set_postfix(nll=f"{step_nll:.3f}")
+    bar.close()
+    elapsed = time.perf_counter() - t0
+    return {
+        "epoch": epoch,
+        "train_nll": nll_total / max(count_total, 1.0),
+        "lr": lr_start,  # the first step's; with a schedule it falls during the epoch
+        "images_per_s": images / elapsed if elapsed > 0 else math.nan,
+        "time_s": elapsed,
+    }
+
+
+def evaluate(model, dataset: ShardRankingDataset, device, taxonomy: Taxonomy, *, workers: int = 0,
+             progress: bool = False) -> dict:
+    """Validation metrics of ``model`` on a whole split: ``val_nll``, ``val_ao``,
+    ``val_top1``, ``val_kendall_tau`` (the quick subset of :func:`.metrics.evaluate_scores`)."""
+    s, r, m, _, _ = score_split(model, dataset, device, workers=workers, progress=progress, desc="validate")
+    v = evaluate_scores(s, r, m, taxonomy, quick=True)
+    return {"val_nll": v["nll"], "val_ao": v["ao"], "val_top1": v["top1"], "val_kendall_tau": v["kendall_tau"]}
 
 
 # ---------------------------------------------------------------------------------------
@@ -261,202 +399,113 @@ def _train(cfg: TrainConfig, rank: int, world: int, local_rank: int) -> TrainRes
         torch.cuda.set_device(device)
     seed_everything(cfg.seed)
     out = Path(cfg.out)
-    data = Path(cfg.data)
-
-    # -- data ---------------------------------------------------------------------------
-    info = load_info(data)
-    tax = taxonomy_of(info)
-    fingerprint = dataset_fingerprint(data)
-    train_index = scan_split(data, cfg.train_split, tax)
-    val_split = resolve_val_split(data, cfg.val_split, main)
-    val_index = scan_split(data, val_split, tax) if val_split else None
-    train_ds = ShardRankingDataset(
-        data, cfg.train_split, batch_size=cfg.batch_size, image_size=cfg.image_size,
-        shuffle=True, train_transforms=cfg.augment, seed=cfg.seed, rank=rank,
-        world_size=world, index=train_index,
-    )
-    if len(train_ds) == 0:
-        raise ValueError(f"split {cfg.train_split!r} has {train_index.n_samples} samples: fewer "
-                         f"than one batch per process; lower --batch-size")
-    val_ds = (ShardRankingDataset(data, val_split, batch_size=cfg.batch_size,
-                                  image_size=cfg.image_size, index=val_index)
-              if val_index is not None else None)
+    data = load_data(cfg, rank, world)
+    tax = data.taxonomy
     max_loss = cfg.max_loss or 100.0 * max(pl.chance_nll(tax.n), 1.0)
-
-    # -- model, optimiser, resume ---------------------------------------------------------
-    model = build_model(cfg.backbone, tax.n, head=cfg.head, weights=cfg.weights).to(device)
-    optimizer = make_optimizer(cfg, model.parameters())
-    steps_per_epoch = (len(train_ds) if cfg.max_steps_per_epoch is None
-                       else min(len(train_ds), cfg.max_steps_per_epoch))
-    scheduler = make_scheduler(cfg, optimizer, steps_per_epoch)
-    use_amp = cfg.amp and device.type == "cuda"
-    amp_dtype = torch.bfloat16 if use_amp and torch.cuda.is_bf16_supported() else torch.float16
-    scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
-    start_epoch, best_nll, best_epoch, bad_epochs, history = 1, math.inf, 0, 0, []
+    steps = (len(data.train) if cfg.max_steps_per_epoch is None
+             else min(len(data.train), cfg.max_steps_per_epoch))
+    engine = make_engine(cfg, tax.n, device, steps)
     last_path, best_path = out / "last.pt", out / "best.pt"
     if cfg.resume:
-        if not last_path.is_file():
-            raise FileNotFoundError(f"--resume: {last_path} not found; start without --resume")
-        ckpt = read_checkpoint(last_path)
-        _check_resume(ckpt, cfg, tax, fingerprint, data)
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        for g in optimizer.param_groups:  # a resumed run may change lr / weight decay
-            g["initial_lr"], g["weight_decay"] = cfg.lr, cfg.weight_decay
-        # the schedule goes on from the step it reached (a run saved before schedules
-        # existed counts its finished epochs); a changed --epochs stretches what is left
-        done_steps = (ckpt.get("scheduler") or {}).get("last_epoch", ckpt["epoch"] * steps_per_epoch)
-        scheduler.base_lrs = [cfg.lr] * len(optimizer.param_groups)
-        scheduler.last_epoch = done_steps
-        for g, f in zip(optimizer.param_groups, scheduler.lr_lambdas, strict=True):
-            g["lr"] = cfg.lr * f(done_steps)
-        if ckpt.get("scaler"):
-            scaler.load_state_dict(ckpt["scaler"])
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        start_epoch = ckpt["epoch"] + 1
-        best_nll, best_epoch = ckpt["best_val_nll"], ckpt["best_epoch"]
-        bad_epochs, history = ckpt["bad_epochs"], list(ckpt["history"])
+        progress = resume(engine, cfg, data, steps, last_path)
     elif last_path.exists():  # every rank checks, so none waits at a barrier for a failed one
         raise FileExistsError(f"{out} already holds a run (last.pt); pass --resume to continue it "
                               f"or choose another --out")
+    else:
+        progress = Progress()
+    start_epoch = progress.epoch + 1
     if main:
         out.mkdir(parents=True, exist_ok=True)
-        _write_run_json(out, cfg, tax, fingerprint, data, world)
-        _rewrite_metrics(out / "metrics.jsonl", history)
+        run_files.write_run_json(out, _run_doc(cfg, data, world))
+        run_files.rewrite_metrics(out, progress.history)
     if world > 1:
         dist.barrier()
-    net = model
-    if world > 1:
-        if device.type == "cuda":
-            net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
-        net = torch.nn.parallel.DistributedDataParallel(
-            net, device_ids=[device.index] if device.type == "cuda" else None)
-    autocast = (lambda: torch.autocast("cuda", dtype=amp_dtype)) if use_amp else contextlib.nullcontext
+    _distribute(engine, world)
 
     stopped = "completed"
     for epoch in range(start_epoch, cfg.epochs + 1):
-        # -- train one epoch --------------------------------------------------------------
-        net.train()
-        train_ds.set_epoch(epoch)
-        loader = make_loader(train_ds, workers=cfg.workers, pin_memory=device.type == "cuda")
-        steps = steps_per_epoch
-        bar = tqdm(total=steps, desc=f"epoch {epoch}/{cfg.epochs}", disable=not (main and cfg.progress),
-                   file=sys.stderr, leave=False)
-        nll_total = count_total = 0.0
-        images = 0
-        t0 = time.perf_counter()
-        lr_start = optimizer.param_groups[0]["lr"]
-        for step, batch in enumerate(loader):
-            if step >= steps:
-                break
-            loss, nll_sum, count = batch_loss(net, batch, device, world, autocast())
-            g_nll, g_count = _all_sum([float(nll_sum), float(count)], device, world)
-            step_nll = g_nll / max(g_count, 1.0)
-            if not math.isfinite(step_nll) or step_nll > max_loss:
-                bar.close()
-                kept = (f"{last_path} (epoch {history[-1]['epoch']})" if history
-                        else "no checkpoint (no epoch had finished)")
-                raise TrainingDiverged(
-                    f"loss {'is ' + str(step_nll) if not math.isfinite(step_nll) else f'exploded to {step_nll:.4g}'} "
-                    f"at epoch {epoch}, step {step + 1} (chance NLL {pl.chance_nll(tax.n):.3f}); "
-                    f"training stopped before applying it. Kept: {kept}. Lower --lr "
-                    f"(now {cfg.lr:g}) or check the data, then --resume."
-                )
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.step(optimizer)
-            scaler.update()
-            scheduler.step()
-            nll_total += g_nll
-            count_total += g_count
-            images += batch["global_size"]
-            bar.update(1)
-            bar.set_postfix(nll=f"{step_nll:.3f}")
-        bar.close()
-        elapsed = time.perf_counter() - t0
-        row = {
-            "epoch": epoch,
-            "train_nll": nll_total / max(count_total, 1.0),
-            "lr": lr_start,  # the first step's; with a schedule it falls during the epoch
-            "images_per_s": images / elapsed if elapsed > 0 else math.nan,
-            "time_s": elapsed,
-        }
-        # -- validate (rank 0 on the whole split), early stopping --------------------------
+        history = progress.history
+        kept = (f"{last_path} (epoch {history[-1]['epoch']})" if history
+                else "no checkpoint (no epoch had finished)")
+        row = train_one_epoch(engine, data.train, epoch, cfg, steps=steps, max_loss=max_loss,
+                              n_grasps=tax.n, kept=kept, show=main and cfg.progress)
+        # validate (rank 0 on the whole split), checkpoint, early stopping
         stop = torch.zeros(2, dtype=torch.float64, device=device)
         if main:
-            if val_ds is not None:
-                s, r, m, _, _ = score_split(model, val_ds, device, workers=cfg.workers,
-                                            progress=cfg.progress, desc="validate")
-                v = evaluate_scores(s, r, m, tax, quick=True)
-                row.update({"val_nll": v["nll"], "val_ao": v["ao"], "val_top1": v["top1"],
-                            "val_kendall_tau": v["kendall_tau"]})
-                monitor = v["nll"]
-            else:
-                monitor = row["train_nll"]
-            improved = monitor < best_nll - cfg.min_delta
-            if improved:
-                best_nll, best_epoch, bad_epochs = monitor, epoch, 0
-            else:
-                bad_epochs += 1
-            history.append(row)
-            state = _checkpoint(model, optimizer, scheduler, scaler, cfg, tax, fingerprint, data, epoch,
-                                best_nll, best_epoch, bad_epochs, history)
-            _atomic_save(state, last_path)
-            if improved:
-                shutil.copyfile(last_path, best_path)
-            with open(out / "metrics.jsonl", "a", encoding="utf-8") as fh:
-                fh.write(json.dumps(row) + "\n")
-            if cfg.progress:
-                msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
-                print(msg + (" *" if improved else ""), file=sys.stderr)
-            if cfg.patience and bad_epochs >= cfg.patience:
-                stop[0] = 1.0
-            stop[1] = best_nll
+            stop[0] = float(_end_epoch(engine, cfg, data, progress, row, out))
+            stop[1] = progress.best_nll
         if world > 1:
             dist.broadcast(stop, src=0)
         if stop[0] > 0:
             stopped = "early_stopping"
             if main and cfg.progress:
                 print(f"early stopping: validation NLL has not improved for {cfg.patience} epochs "
-                      f"(best {best_nll:.4f} at epoch {best_epoch})", file=sys.stderr)
+                      f"(best {progress.best_nll:.4f} at epoch {progress.best_epoch})", file=sys.stderr)
             break
 
+    history = progress.history
     if main and cfg.plots and history:
         from .plots import plot_training_curves
 
-        chance = {"nll": pl.chance_nll(tax.n), "top1": 1.0 / tax.n,
-                  "ao": average_overlap_chance(tax.n) if tax.n <= 9 else None}
-        plot_training_curves(history, out / "plots" / "training_curves.png", chance)
+        plot_training_curves(history, out / "plots" / "training_curves.png", _chance(tax.n))
     if world > 1:
         dist.barrier()
     return TrainResult(
         run_dir=out, best_checkpoint=best_path, last_checkpoint=last_path,
         epochs_completed=history[-1]["epoch"] if history else start_epoch - 1,
-        best_epoch=best_epoch, best_val_nll=float(best_nll), stopped=stopped, history=history,
+        best_epoch=progress.best_epoch, best_val_nll=float(progress.best_nll), stopped=stopped,
+        history=history,
     )
 
 
-def _checkpoint(model, optimizer, scheduler, scaler, cfg, tax, fingerprint, data, epoch, best_nll,
-                best_epoch, bad_epochs, history) -> dict:
+def _end_epoch(engine: Engine, cfg: TrainConfig, data: RunData, progress: Progress, row: dict,
+               out: Path) -> bool:
+    """Rank 0 after an epoch: validate, keep the best, write last.pt / best.pt and the
+    metrics line. True when early stopping ends the run."""
+    if data.val is not None:
+        row.update(evaluate(engine.model, data.val, engine.device, data.taxonomy, workers=cfg.workers,
+                            progress=cfg.progress))
+        monitor = row["val_nll"]
+    else:
+        monitor = row["train_nll"]
+    improved = monitor < progress.best_nll - cfg.min_delta
+    if improved:
+        progress.best_nll, progress.best_epoch, progress.bad_epochs = monitor, row["epoch"], 0
+    else:
+        progress.bad_epochs += 1
+    progress.epoch = row["epoch"]
+    progress.history.append(row)
+    run_files.save_checkpoint(_checkpoint(engine, cfg, data, progress), out / "last.pt")
+    if improved:
+        shutil.copyfile(out / "last.pt", out / "best.pt")
+    run_files.append_metrics(out, row)
+    if cfg.progress:
+        msg = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items())
+        print(msg + (" *" if improved else ""), file=sys.stderr)
+    return bool(cfg.patience and progress.bad_epochs >= cfg.patience)
+
+
+def _checkpoint(engine: Engine, cfg: TrainConfig, data: RunData, progress: Progress) -> dict:
+    """The checkpoint dict (keys: :mod:`.run_files`); plain values, so weights_only loads it."""
     return {
-        "format": CHECKPOINT_FORMAT,
+        "format": run_files.CHECKPOINT_FORMAT,
         "version": 1,
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "model_spec": {"backbone": cfg.backbone, "head": cfg.head, "n": tax.n,
+        "model": {k: v.detach().cpu() for k, v in engine.model.state_dict().items()},
+        "model_spec": {"backbone": cfg.backbone, "head": cfg.head, "n": data.taxonomy.n,
                        "image_size": cfg.image_size},
-        "optimizer": optimizer.state_dict(),
-        "scheduler": scheduler.state_dict(),
-        "scaler": scaler.state_dict() if scaler.is_enabled() else None,
+        "optimizer": engine.optimizer.state_dict(),
+        "scheduler": engine.scheduler.state_dict(),
+        "scaler": engine.scaler.state_dict() if engine.scaler.is_enabled() else None,
         "rng": {"torch": torch.get_rng_state()},
-        "config": asdict(cfg),
-        "taxonomy": tax.to_dict(),
-        "dataset": {"path": str(Path(data).resolve()), "fingerprint": fingerprint},
-        "epoch": epoch,
-        "best_val_nll": best_nll,
-        "best_epoch": best_epoch,
-        "bad_epochs": bad_epochs,
-        "history": history,
-        "torch_version": torch.__version__,
+        "config": cfg.to_dict(),
+        "taxonomy": data.taxonomy.to_dict(),
+        "dataset": {"path": str(data.path.resolve()), "fingerprint": data.fingerprint},
+        "epoch": progress.epoch,
+        "best_val_nll": progress.best_nll,
+        "best_epoch": progress.best_epoch,
+        "bad_epochs": progress.bad_epochs,
+        "history": progress.history,
+        "torch_version": str(torch.__version__),
     }
 
 
@@ -466,8 +515,6 @@ def _check_resume(ckpt: dict, cfg: TrainConfig, tax, fingerprint: str, data: Pat
         if spec[key] != getattr(cfg, key):
             raise ValueError(f"--resume: the run used --{key.replace('_', '-')} {spec[key]} but this "
                              f"command asks for {getattr(cfg, key)}; use the same or a new --out")
-    from ..taxonomy import Taxonomy
-
     Taxonomy.from_dict(ckpt["taxonomy"]).check_same(tax, where=f"dataset {data}")
     if ckpt["dataset"]["fingerprint"] != fingerprint:
         raise ValueError(
@@ -476,27 +523,12 @@ def _check_resume(ckpt: dict, cfg: TrainConfig, tax, fingerprint: str, data: Pat
             f"resume on the same data or start a new run")
 
 
-def _write_run_json(out: Path, cfg, tax, fingerprint, data, world) -> None:
-    doc = {
-        "config": asdict(cfg),
-        "taxonomy": tax.to_dict(),
-        "dataset": {"path": str(Path(data).resolve()), "fingerprint": fingerprint},
+def _run_doc(cfg: TrainConfig, data: RunData, world: int) -> dict:
+    return {
+        "config": cfg.to_dict(),
+        "taxonomy": data.taxonomy.to_dict(),
+        "dataset": {"path": str(data.path.resolve()), "fingerprint": data.fingerprint},
         "world_size": world,
-        "chance": {"nll": pl.chance_nll(tax.n),
-                   "ao": average_overlap_chance(tax.n) if tax.n <= 9 else None,
-                   "top1": 1.0 / tax.n},
-        "torch_version": torch.__version__,
+        "chance": _chance(data.taxonomy.n),
+        "torch_version": str(torch.__version__),
     }
-    (out / "run.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-
-
-def _rewrite_metrics(path: Path, history: list[dict]) -> None:
-    """metrics.jsonl = the checkpoint's history (drops epochs after the resumed one)."""
-    path.write_text("".join(json.dumps(row) + "\n" for row in history), encoding="utf-8")
-
-
-def read_metrics(run_dir: str | Path) -> list[dict]:
-    path = Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found; is {run_dir} a training run?")
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]

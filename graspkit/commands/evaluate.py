@@ -25,7 +25,8 @@ def run(args) -> int:
     import json
     import sys
 
-    from dataset.trainer.evaluate import evaluate_run, format_report
+    from dataset.trainer.evaluate import evaluate_run
+    from dataset.trainer.metrics import format_report
     from dataset.trainer.signals import evaluate_trials_run, format_modalities, is_signal_run
 
     if is_signal_run(args.run):  # a --modality emg|imu|image+emg run: the modalities side by side

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from dataset.trainer.predict import read_checkpoint
-from dataset.trainer.train import TrainConfig, read_metrics, train
+from dataset.trainer.run_files import read_checkpoint, read_metrics
+from dataset.trainer.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -11,7 +11,8 @@ import pytest
 from dataset import plackett_luce as pl
 from dataset.ranking import consensus_ranking, positions
 from dataset.taxonomy import Taxonomy
-from dataset.trainer.evaluate import calibration, evaluate_run, evaluate_scores, format_report
+from dataset.trainer.evaluate import evaluate_run
+from dataset.trainer.metrics import calibration, evaluate_scores, format_report
 from graspkit.cli import main
 
 TAX3 = Taxonomy.from_ids(["a", "b", "c"])

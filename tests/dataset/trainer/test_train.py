@@ -10,8 +10,9 @@ import torch
 
 from dataset.shard_reader import dataset_fingerprint
 from dataset.trainer.models import BACKBONES, build_model
-from dataset.trainer.predict import load_checkpoint, read_checkpoint
-from dataset.trainer.train import TrainConfig, TrainingDiverged, read_metrics, train
+from dataset.trainer.predict import load_checkpoint
+from dataset.trainer.run_files import read_checkpoint, read_metrics
+from dataset.trainer.train import TrainConfig, TrainingDiverged, train
 
 
 def cfg(data, out, **kw) -> TrainConfig:
@@ -183,3 +184,27 @@ def test_cosine_schedule_warms_up_decays_and_resumes_exactly(tiny_data, tmp_path
     assert [r["lr"] for r in resumed[1:]] == pytest.approx(lrs[1:])
     with pytest.raises(ValueError, match="--schedule"):
         train(cfg(tiny_data, tmp_path / "c", schedule="step"))
+
+
+class _Payload:
+    """Not a tensor or plain value: unpickling it would run code of the file's choosing."""
+
+
+def test_checkpoints_load_with_weights_only_and_refuse_anything_else(trained_run, tmp_path):
+    from dataset.trainer.run_files import (
+        CHECKPOINT_FORMAT,
+        SIGNAL_CHECKPOINT_FORMAT,
+        load_checkpoint_file,
+    )
+
+    run, _ = trained_run
+    for name in ("best.pt", "last.pt"):
+        assert torch.load(run / name, weights_only=True)["format"] == CHECKPOINT_FORMAT
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": CHECKPOINT_FORMAT, "model": {}, "x": _Payload()}, evil)
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        read_checkpoint(evil)
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        build_model("tiny", 5, weights=str(evil))
+    with pytest.raises(ValueError, match="not a graspkit checkpoint"):
+        load_checkpoint_file(run / "best.pt", expect=SIGNAL_CHECKPOINT_FORMAT)

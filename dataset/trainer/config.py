@@ -1,0 +1,89 @@
+"""The trainer's run configurations and the names they accept.
+
+Torch-free (standard library only), so ``graspkit train --help`` reads its defaults from
+here (:mod:`graspkit.commands.options`) without importing torch: each default lives in
+one place, this file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+#: backbones the docs and the CLI name: the paper's three, two for CPUs, and ``tiny``
+#: (a 4-layer CNN for tests and demos). Any other torchvision classification model name
+#: works too (``torchvision.models.list_models(module=torchvision.models)``).
+PAPER_BACKBONES = ("googlenet", "inception_v3", "resnet50")
+BACKBONES = (*PAPER_BACKBONES, "resnet18", "mobilenet_v3_small", "tiny")
+HEADS = ("logworth", "sigmoid")
+OPTIMIZERS = ("adam", "sgd", "adamw")
+SCHEDULES = ("constant", "cosine")
+MODALITIES = ("image", "emg", "imu", "image+emg")
+
+
+@dataclass
+class TrainConfig:
+    """An image run (:func:`dataset.trainer.train.train`)."""
+
+    data: str
+    out: str
+    backbone: str = "resnet18"  # any of BACKBONES or a torchvision classification model
+    weights: str = "none"  # none | imagenet | PATH
+    head: str = "logworth"  # logworth | sigmoid (the paper's)
+    epochs: int = 10
+    lr: float = 1e-3
+    batch_size: int = 32  # per process
+    weight_decay: float = 0.0  # L2 coefficient (the paper's "L2")
+    optimizer: str = "adam"  # adam | sgd (momentum 0.9) | adamw
+    schedule: str = "constant"  # constant | cosine (warm-up, then cosine decay per step)
+    warmup_epochs: float = 0.0  # cosine only: linear warm-up from lr/10 over this many epochs
+    min_lr_ratio: float = 0.0  # cosine only: the last step's lr as a share of lr
+    image_size: int = 224
+    augment: bool = True
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    workers: int = 2
+    seed: int = 0
+    amp: bool = True  # mixed precision on CUDA only
+    patience: int = 5  # early stopping on val NLL; 0 disables
+    min_delta: float = 1e-4
+    train_split: str = "train"
+    val_split: str | None = "auto"  # auto: "validation" or "val", whichever exists; None: none
+    resume: bool = False
+    max_steps_per_epoch: int | None = None  # for smoke tests and benchmarks
+    max_loss: float | None = None  # "exploding": default 100 x the chance NLL
+    progress: bool = True
+    plots: bool = True
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+    def to_dict(self) -> dict:
+        """Plain values only (what run.json and a checkpoint store)."""
+        return asdict(self)
+
+
+@dataclass
+class SignalTrainConfig:
+    """An EMG / IMU / late-fusion run on the trials config (:func:`dataset.trainer.signals.train_signals`)."""
+
+    data: str
+    out: str
+    modality: str = "emg"  # emg | imu | image+emg
+    epochs: int = 40
+    lr: float = 3e-3
+    batch_size: int = 16
+    weight_decay: float = 1e-4
+    seed: int = 0
+    window_s: tuple[float, float] = (0.0, 1.5)
+    width: int = 32
+    image_run: str | None = None  # image+emg: a trained image run (else one is trained)
+    image_epochs: int = 5  # image+emg without --image-run
+    image_backbone: str = "tiny"
+    device: str = "cpu"
+    patience: int = 10
+    progress: bool = True
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "window_s": list(self.window_s)}
