@@ -329,17 +329,6 @@ def _complete_order_torch(r, n: int):
     return torch.argsort(key, dim=-1, stable=True)
 
 
-def log_likelihood_torch(scores, rankings, mask=None):
-    """Per-ranking log-likelihood in torch (``-nll_loss(..., reduction='none')``)."""
-    return -nll_loss(scores, rankings, mask, reduction="none")
-
-
-def top1_probabilities_torch(scores):
-    import torch
-
-    return torch.softmax(scores, dim=-1)
-
-
 def chance_nll(n: int) -> float:
     """NLL per full ranking of the uniform model: log(n!). A model must beat this."""
     return math.lgamma(n + 1)
