@@ -320,7 +320,7 @@ def write_back(path: str | Path, results: list[CalibrationResult]) -> list[str]:
     the file is replaced atomically, so a crash leaves the old file."""
     import tomlkit
 
-    from dataset.shards import atomic_open
+    from dataset.atomic_files import atomic_open
 
     path = Path(path)
     doc = tomlkit.parse(path.read_text())
@@ -337,7 +337,7 @@ def write_back(path: str | Path, results: list[CalibrationResult]) -> list[str]:
         for k, v in r.values.items():
             table[k] = v
             changed.append(f"[{r.device}] {k} = {str(v).lower() if isinstance(v, bool) else v}")
-    with atomic_open(path, fsync=True) as f:
+    with atomic_open(path, "wb", fsync=True) as f:
         f.write(tomlkit.dumps(doc).encode())
     return changed
 

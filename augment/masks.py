@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import cv2
 import numpy as np
 
 from augment.segment import SegmentConfig, SegmentReport, SegmentResult, describe_mask, segment
+from dataset.atomic_files import write_atomic
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.\-]")
 
@@ -57,7 +56,7 @@ def write_mask_png(path: Path, mask: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", np.where(np.asarray(mask, bool), 255, 0).astype(np.uint8))
     if not ok:
         raise OSError(f"could not encode mask for {path}")
-    _atomic_write(path, buf.tobytes())
+    write_atomic(path, buf.tobytes(), fsync=False)
 
 
 def read_mask_png(path: Path, shape: tuple[int, int] | None = None) -> np.ndarray:
@@ -77,17 +76,6 @@ def read_mask_png(path: Path, shape: tuple[int, int] | None = None) -> np.ndarra
             "draw the mask on the full-size photo"
         )
     return m
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def override_path(override_dir: Path, image_id: str) -> Path:
@@ -131,7 +119,7 @@ def load_or_segment(
     result = segment(image_bgr, config)
     write_mask_png(png, result.mask)
     cache.mkdir(parents=True, exist_ok=True)
-    _atomic_write(js, json.dumps(result.report.to_dict(), indent=1).encode())
+    write_atomic(js, json.dumps(result.report.to_dict(), indent=1).encode(), fsync=False)
     return result
 
 
@@ -176,5 +164,5 @@ def export_for_review(
     ok, buf = cv2.imencode(".png", vis)
     if not ok:
         raise OSError(f"could not encode overlay for {image_id}")
-    _atomic_write(over_p, buf.tobytes())
+    write_atomic(over_p, buf.tobytes(), fsync=False)
     return mask_p, over_p

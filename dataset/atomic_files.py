@@ -22,6 +22,23 @@ from typing import IO, Any
 POSIX = os.name == "posix"
 
 
+def new_file_mode() -> int:
+    """The mode ``open()`` gives a new file under this process's umask (``mkstemp`` alone
+    gives 0600, which would hide shards and session files from the rest of the team).
+
+    Read from ``/proc/self/status`` where it can be, so the umask is never changed even for
+    an instant while other threads create files."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def fsync_dir(folder: str | Path) -> None:
     """Make a rename inside ``folder`` durable (a no-op where folders cannot be opened)."""
     try:
@@ -41,8 +58,9 @@ def atomic_open(path: str | Path, mode: str = "wb", *, fsync: bool = True, file_
                 encoding: str | None = None) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path``; it replaces ``path`` when the block ends.
 
-    ``mode`` is ``"wb"`` or ``"w"`` (text, UTF-8 unless ``encoding``). ``file_mode`` (e.g.
-    ``0o600``) is set on the temporary file before anything is written to it. ``fsync=False``
+    ``mode`` is ``"wb"`` or ``"w"`` (text, UTF-8 unless ``encoding``). The file gets the mode
+    ``open()`` would give it, or ``file_mode`` (e.g. ``0o600`` for secrets), set on the
+    temporary file before anything is written to it. ``fsync=False``
     skips the syncs for scratch files where speed matters more than surviving a power cut.
     """
     import tempfile
@@ -53,8 +71,8 @@ def atomic_open(path: str | Path, mode: str = "wb", *, fsync: bool = True, file_
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        if file_mode is not None and POSIX:
-            os.fchmod(fd, file_mode)
+        if POSIX:
+            os.fchmod(fd, new_file_mode() if file_mode is None else file_mode)
         kwargs = {"encoding": encoding or "utf-8"} if mode == "w" else {}
         with os.fdopen(fd, mode, **kwargs) as f:
             yield f

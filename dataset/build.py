@@ -30,6 +30,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from .atomic_files import write_atomic
 from .labels import RankingLabels, load_rankings
 from .samples import SampleJob, SourceItem, iter_batch, process_batch, rows_to_table
 from .schema import SAMPLE_SCHEMA, SCHEMA_VERSION
@@ -37,7 +38,6 @@ from .shards import (
     AtomicShardWriter,
     remove_stale_temps,
     shard_name,
-    write_bytes_atomic,
     write_table_atomic,
 )
 from .sources import SourceProblem, SourceRef, find_manifest, iter_sources
@@ -476,7 +476,7 @@ def _prepare_out(out: Path, fingerprint: str, overwrite: bool) -> None:
     (out / RECORDS_DIR).mkdir(parents=True, exist_ok=True)
     remove_stale_temps(out / "data")
     remove_stale_temps(out / "meta")
-    write_bytes_atomic(json.dumps({"fingerprint": fingerprint}).encode(), out / STATE_FILE)
+    write_atomic(out / STATE_FILE, json.dumps({"fingerprint": fingerprint}).encode(), fsync=False)
 
 
 def _finished(out: Path, spec: ShardSpec, fingerprint: str, overrides) -> dict | None:
@@ -540,7 +540,7 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> BuildReport:
 
     def on_done(spec: ShardSpec, rec: dict) -> None:
         rec = {**rec, "fingerprint": fingerprint, "shard": spec.fingerprint(config.mask_overrides), "sources": len(spec.items)}
-        write_bytes_atomic(json.dumps(rec).encode(), out / RECORDS_DIR / f"{spec.name}.json")
+        write_atomic(out / RECORDS_DIR / f"{spec.name}.json", json.dumps(rec).encode(), fsync=False)
         records[spec.name] = rec
         bar.update(len(spec.items))
 
@@ -593,7 +593,7 @@ def _build_trials(config: BuildConfig, plan: BuildPlan, out: Path, fingerprint: 
 
     def done(s, rec: dict) -> None:
         rec = {**rec, "fingerprint": fingerprint, "shard": s.fingerprint(), "sources": len(s.items)}
-        write_bytes_atomic(json.dumps(rec).encode(), rec_dir / f"{s.name}.json")
+        write_atomic(rec_dir / f"{s.name}.json", json.dumps(rec).encode(), fsync=False)
         records[s.name] = rec
 
     args = (str(out / "data"), root, config.jpeg_quality)
@@ -711,9 +711,9 @@ def _finish(config, plan: BuildPlan, records, out: Path, fingerprint, aug, taxon
         },
     }
     info_path = out / "meta" / "info.json"
-    write_bytes_atomic(json.dumps(info, indent=2).encode(), info_path)
+    write_atomic(info_path, json.dumps(info, indent=2).encode(), fsync=False)
     card_path = out / "README.md"
-    write_bytes_atomic(card.render_card(info).encode(), card_path)
+    write_atomic(card_path, card.render_card(info).encode(), fsync=False)
     return BuildReport(
         out=out,
         rows=total_rows,

@@ -28,8 +28,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .atomic_files import write_atomic
 from .folder import open_info, shard_files
-from .shards import shard_name, write_bytes_atomic, writer_options
+from .shards import shard_name, writer_options
 
 FORMATS = ("parquet", "webdataset")
 _SIZE_RE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kmgt]?i?b?)?\s*$", re.IGNORECASE)
@@ -268,5 +269,5 @@ def export_dataset(root: str | Path, out: str | Path, *, format: str = "parquet"
         "taxonomy": info["taxonomy"],
         "schema_version": info.get("schema_version"),
     }
-    write_bytes_atomic(json.dumps(manifest, indent=2).encode(), out / "_export.json")
+    write_atomic(out / "_export.json", json.dumps(manifest, indent=2).encode(), fsync=False)
     return files

@@ -1,22 +1,21 @@
 """Writing Parquet shards: names, writer settings and atomic replacement.
 
 A shard is written to a temporary file next to its final name and moved into place with
-``os.replace``, so a reader (or a resumed build) sees either the whole shard or nothing.
+``os.replace`` (:mod:`dataset.atomic_files`), so a reader (or a resumed build) sees either
+the whole shard or nothing.
 JPEG bytes do not compress, so the image column is stored uncompressed and the small
 columns with zstd: as fast as pyarrow's defaults, and smaller.
 """
 
 from __future__ import annotations
 
-import contextlib
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .atomic_files import atomic_open
 from .schema import SAMPLE_SCHEMA
 
 SHARD_RE = re.compile(r"^(?P<split>[A-Za-z0-9_]+)-(?P<index>\d{5})-of-(?P<count>\d{5})\.parquet$")
@@ -45,28 +44,9 @@ def writer_options(schema: pa.Schema = SAMPLE_SCHEMA) -> dict:
     }
 
 
-@contextlib.contextmanager
-def atomic_open(path: str | Path, *, fsync: bool = False):
-    """A binary file that appears at ``path`` whole when the block ends, or not at all."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            yield f
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
 def write_table_atomic(table: pa.Table, path: str | Path, *, fsync: bool = True) -> int:
     """Write ``table`` to ``path`` via a temp file + ``os.replace``; returns the file size."""
-    with atomic_open(path, fsync=fsync) as f:
+    with atomic_open(path, "wb", fsync=fsync) as f:
         pq.write_table(table, f, **writer_options(table.schema))
     return Path(path).stat().st_size
 
@@ -86,8 +66,8 @@ class AtomicShardWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.schema = schema
         self.fsync = fsync
-        fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
-        self._file = os.fdopen(fd, "wb")
+        self._publish = atomic_open(self.path, "wb", fsync=fsync)  # entered here, left at commit/abort
+        self._file = self._publish.__enter__()
         opts = writer_options(schema)
         self._group = opts.pop("row_group_size")
         self._writer = pq.ParquetWriter(self._file, schema, **opts)
@@ -115,11 +95,7 @@ class AtomicShardWriter:
             self._write(self._pending)
             self._pending = []
         self._writer.close()
-        if self.fsync:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-        self._file.close()
-        os.replace(self._tmp, self.path)
+        self._publish.__exit__(None, None, None)
         return self.path.stat().st_size
 
     def abort(self) -> None:
@@ -127,11 +103,8 @@ class AtomicShardWriter:
             self._writer.close()
         except Exception:
             pass
-        self._file.close()
-        try:
-            os.unlink(self._tmp)
-        except FileNotFoundError:
-            pass
+        err = RuntimeError(f"shard {self.path.name} aborted")
+        self._publish.__exit__(RuntimeError, err, None)  # removes the temporary file
 
     def __enter__(self) -> AtomicShardWriter:
         return self
@@ -139,12 +112,6 @@ class AtomicShardWriter:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is not None:
             self.abort()
-
-
-def write_bytes_atomic(data: bytes, path: str | Path) -> None:
-    """Small text/JSON files (state, records, info.json, README.md) the same way."""
-    with atomic_open(path) as f:
-        f.write(data)
 
 
 def remove_stale_temps(folder: str | Path) -> int:

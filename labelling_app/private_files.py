@@ -12,8 +12,9 @@ from __future__ import annotations
 import logging
 import os
 import stat
-import tempfile
 from pathlib import Path
+
+from dataset.atomic_files import write_atomic
 
 log = logging.getLogger("labelling_app")
 POSIX = os.name == "posix"
@@ -67,24 +68,14 @@ def check_private(path: str | Path, *, is_dir: bool = False, allow_symlink: bool
 def write_private(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically, mode 600 whatever stood there before.
 
-    A fresh temporary file (never a fixed ``.tmp`` name someone else could have made with
-    wide permissions) is written, synced and renamed over ``path``.
+    Through :func:`dataset.atomic_files.write_atomic`: a fresh temporary file (never a fixed
+    ``.tmp`` name someone else could have made with wide permissions) made 600 before the
+    text goes in, synced and renamed over ``path``.
     """
     path = Path(path)
     if not path.parent.exists():
         make_private_dir(path.parent)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        if POSIX:
-            os.fchmod(fd, 0o600)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, text, fsync=True, file_mode=0o600)
 
 
 def create_private_file(path: str | Path) -> None:

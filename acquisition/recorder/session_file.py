@@ -5,16 +5,14 @@ old file or the new one, never half of one."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from acquisition import mcap_io as mio
 from acquisition.factory import DeviceSet
+from dataset.atomic_files import write_atomic
 from dataset.ids import CaptureKey
 
 from .results import TrialResult
@@ -30,31 +28,9 @@ def _boot_id() -> str:
 
 
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write to a temporary file beside ``path``, fsync, then ``os.replace``: readers see
-    the old or the new file, never half of one. When anything fails (a full disk) the
-    temporary file is removed and ``path`` stays as it was."""
-    text = json.dumps(data, indent=2)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
-    try:  # the rename itself survives a power cut once the folder is synced
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:
-        pass
+    """Replace ``path`` with ``data`` as JSON, whole or not at all (a full disk leaves the old
+    file and no temporary one): :func:`dataset.atomic_files.write_atomic` with fsync."""
+    write_atomic(path, json.dumps(data, indent=2), fsync=True)
 
 
 def load_session(session_dir: Path, session_id: str, devices: DeviceSet | None = None,
@@ -100,16 +76,15 @@ def next_trial_index(session: dict[str, Any], session_dir: Path, session_id: str
     return k
 
 
-def record_in_session(session_dir: Path, session_id: str, r: TrialResult, lock: threading.Lock | None,
+def record_in_session(session_dir: Path, session_id: str, r: TrialResult,
                       extra: dict[str, Any] | None = None) -> None:
     """List the trial in ``session.json`` (replacing an entry with its capture id). Status is
     ``complete``, ``incomplete`` (a device stopped, Ctrl-C, a write error) or ``disk_full``
     (then ``kept_s`` says how many seconds the repaired file holds); ``extra`` adds keys."""
-    with lock or contextlib.nullcontext():
-        session, _ = load_session(session_dir, session_id)
-        entry = {"capture_id": r.key.capture_id, "file": r.path.name, "object_id": r.key.object_id,
-                 "orientation": r.key.orientation, "trial": r.key.trial, "status": r.status, "reason": r.reason,
-                 "duration_s": round(r.duration_s, 3), "counts": r.counts, "gaps": r.gaps, **(extra or {})}
-        session["trials"] = [t for t in session.get("trials", []) if t.get("capture_id") != r.key.capture_id]
-        session["trials"].append(entry)
-        write_json_atomic(session_dir / SESSION_FILE, session)
+    session, _ = load_session(session_dir, session_id)
+    entry = {"capture_id": r.key.capture_id, "file": r.path.name, "object_id": r.key.object_id,
+             "orientation": r.key.orientation, "trial": r.key.trial, "status": r.status, "reason": r.reason,
+             "duration_s": round(r.duration_s, 3), "counts": r.counts, "gaps": r.gaps, **(extra or {})}
+    session["trials"] = [t for t in session.get("trials", []) if t.get("capture_id") != r.key.capture_id]
+    session["trials"].append(entry)
+    write_json_atomic(session_dir / SESSION_FILE, session)
