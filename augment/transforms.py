@@ -27,7 +27,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Protocol
 
 import cv2
 import numpy as np
@@ -52,10 +51,6 @@ class Sample:
     params: dict = field(default_factory=dict)
     alpha: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
-
-
-class Transform(Protocol):
-    def __call__(self, sample: Sample, rng: np.random.Generator) -> Sample: ...
 
 
 def bbox_from_mask(mask: np.ndarray) -> BBox | None:
@@ -366,16 +361,6 @@ class SoftEdge:
 # --------------------------------------------------------------------------- backgrounds
 
 
-class BackgroundGenerator(Protocol):
-    """``gen(width, height, rng) -> (HxWx3 uint8 BGR, params dict)``.
-
-    Must return a new array on every call (the compositor draws the object into it) and
-    draw all randomness from ``rng``.
-    """
-
-    def __call__(self, width: int, height: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]: ...
-
-
 _NOISE_TILE = 1024
 
 
@@ -500,7 +485,11 @@ class ImageBackground:
 
 @dataclass
 class Background:
-    """Composite the object layer onto a generated background through ``alpha``."""
+    """Composite the object layer onto a generated background through ``alpha``.
+
+    ``generator(width, height, rng) -> (HxWx3 uint8 BGR, params dict)`` must return a new
+    array on every call (the object is drawn into it) and draw all randomness from ``rng``.
+    """
 
     generator: Callable[[int, int, np.random.Generator], tuple[np.ndarray, dict]] = field(
         default_factory=GaussianNoiseBackground
@@ -520,7 +509,7 @@ class Background:
             pad = 8 + int(math.ceil(4 * float(sample.params.get("soft_edge_px", 0) or 0)))
             X0, Y0, X1, Y1 = max(x0 - pad, 0), max(y0 - pad, 0), min(x1 + pad, w), min(y1 + pad, h)
             a = alpha[Y0:Y1, X0:X1]
-            out = bg  # generators return a fresh array each call (see BackgroundGenerator)
+            out = bg  # generators return a fresh array each call (see the class docstring)
             a = np.ascontiguousarray(a)
             out[Y0:Y1, X0:X1] = cv2.blendLinear(sample.image[Y0:Y1, X0:X1], out[Y0:Y1, X0:X1],
                                                 a, 1.0 - a)

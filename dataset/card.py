@@ -8,13 +8,7 @@ it was made.
 
 from __future__ import annotations
 
-import json
-
 from .shards import hf_features_yaml
-
-
-def _yaml_scalar(v) -> str:
-    return json.dumps(v) if isinstance(v, str) else str(v)
 
 
 def _features_yaml(indent: str = "  ") -> list[str]:

@@ -202,16 +202,6 @@ def _objective(theta: np.ndarray, order: np.ndarray, k: np.ndarray, prior: float
     return ll - prior * float(np.sum(theta**2))
 
 
-def expected_positions(scores, n_samples: int = 0) -> np.ndarray:
-    """Mean position of each item under PL(scores), exact by enumeration (n <= 8)."""
-    s = np.asarray(scores, dtype=np.float64)
-    n = s.shape[-1]
-    perms = all_permutations(n)
-    probs = np.exp(log_likelihood(s[..., None, :], perms))  # (..., P)
-    inv = np.argsort(perms, axis=-1)  # position of each item, (P, n)
-    return np.einsum("...p,pn->...n", probs, inv.astype(np.float64))
-
-
 # ---------------------------------------------------------------------------------------
 # PyTorch
 # ---------------------------------------------------------------------------------------

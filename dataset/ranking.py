@@ -96,6 +96,32 @@ def indices_to_names(
     return [taxonomy.names[i] if display else taxonomy.ids[i] for i in arr]
 
 
+def check_ranking_array(r: np.ndarray, what: str = "ranking") -> None:
+    """Raise ``ValueError`` unless every row of ``r`` (..., n) is a ranking: distinct grasp
+    indices in 0..n-1, best first, optionally padded with -1 at the end (a top-k prefix).
+
+    The vectorised check behind the metrics, so a malformed prediction (``[0, 0, 1]``)
+    is refused instead of scoring as if it were right.
+    """
+    r = np.asarray(r)
+    if r.size == 0:
+        return
+    n = r.shape[-1]
+    flat = r.reshape(-1, n)
+    bad = np.any((flat < PAD) | (flat >= n), axis=1)
+    pad = flat == PAD
+    bad |= np.any(pad[:, :-1] & ~pad[:, 1:], axis=1)  # a ranked item after padding
+    ranked = np.where(pad, n + np.arange(n), flat)  # padding made unique, above every grasp
+    srt = np.sort(ranked, axis=1)
+    bad |= np.any(srt[:, 1:] == srt[:, :-1], axis=1)  # a grasp ranked twice
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        row = flat[i].tolist()
+        where = f" (row {i})" if flat.shape[0] > 1 else ""
+        raise ValueError(f"{what} {row}{where} is not a ranking of {n} grasps: each index 0..{n - 1} at most "
+                         "once, best first, -1 padding only at the end")
+
+
 def positions(rankings: np.ndarray) -> np.ndarray:
     """Inverse permutation along the last axis: position of each item (0 = best).
 
@@ -133,6 +159,8 @@ def average_overlap(pred, true, depth: int | None = None) -> float | np.ndarray:
     """
     p = np.asarray(pred, dtype=np.int64)
     t = np.asarray(true, dtype=np.int64)
+    check_ranking_array(p, "predicted ranking")
+    check_ranking_array(t, "true ranking")
     p, t = np.broadcast_arrays(p, t)
     n = p.shape[-1]
     k_true = np.sum(t != PAD, axis=-1)

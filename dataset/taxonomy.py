@@ -116,12 +116,6 @@ class Taxonomy:
                 return i
         raise ValueError(f"unknown grasp {key!r}; known grasps: {', '.join(self.ids)}")
 
-    def id_of(self, index: int) -> str:
-        return self.ids[self.index(index)]
-
-    def name_of(self, key: str | int) -> str:
-        return self.names[self.index(key)]
-
     def check_same(self, other: Taxonomy | Sequence[str], where: str = "the data") -> None:
         """Raise if ``other`` orders grasps differently: indices would silently mean other grasps."""
         other_ids = tuple(other.ids if isinstance(other, Taxonomy) else other)

@@ -103,7 +103,7 @@ def _release(reserve: Path | None) -> None:
 def record_trial(devices: DeviceSet, out_root: str | Path, session_id: str, object_id: str,
                  orientation: str, *, config: DevicesConfig | None = None, duration_s: float | None = None,
                  trial: int | None = None, progress: bool = True, participant: str | None = None,
-                 prompt: Callable[[str], str] = input, session_lock: threading.Lock | None = None,
+                 prompt: Callable[[str], str] = input,
                  live=None) -> TrialResult:
     """Record one object x orientation: static capture, then the trial. Returns its result.
 
@@ -310,7 +310,7 @@ def record_trial(devices: DeviceSet, out_root: str | Path, session_id: str, obje
             reserve.unlink()
         except OSError:
             pass
-    record_in_session(session_dir, session_id, result, session_lock)
+    record_in_session(session_dir, session_id, result)
     if status != "complete":
         raise RecordingError(f"trial {key.capture_id} ended early: {reason}; the file {path} is closed "
                              "and holds what was recorded (the gap is in /events)", path)
@@ -364,7 +364,7 @@ def _disk_failure(exc: OSError, w: mio.TrialWriter, devices: DeviceSet, key: Cap
                 f"`graspkit recover --in-place {path}`")
     result = TrialResult(path, key, status, duration, counts, {}, reason)
     try:
-        record_in_session(session_dir, session_id, result, None, extra={"kept_s": round(kept_s, 3)})
+        record_in_session(session_dir, session_id, result, extra={"kept_s": round(kept_s, 3)})
     except OSError as sexc:
         note += f"; {SESSION_FILE} could not be updated ({sexc})"
     raise RecordingError(f"trial {key.capture_id} stopped: {what} while writing {path}; {note}. "

@@ -121,3 +121,15 @@ def test_metrics_invariant_to_relabelling(p, t, relabel):
     assert rk.average_overlap(p, t) == pytest.approx(rk.average_overlap(p2, t2))
     assert rk.kendall_tau(p, t) == pytest.approx(rk.kendall_tau(p2, t2))
     assert rk.average_overlap(p, t) == pytest.approx(rk.average_overlap(t, p))
+
+
+@pytest.mark.parametrize("pred", [[0, 0, 1], [0, 1, 3], [0, -1, 1], [-2, 0, 1]])
+def test_average_overlap_refuses_what_is_not_a_ranking(pred):
+    """A malformed prediction raises like the other ranking functions, never scores 1.0."""
+    with pytest.raises(ValueError, match="not a ranking"):
+        rk.average_overlap(pred, [0, 1, 2])
+    with pytest.raises(ValueError, match="true ranking"):
+        rk.average_overlap([0, 1, 2], pred)
+    batch = np.array([[0, 1, 2], pred])
+    with pytest.raises(ValueError, match="row 1"):
+        rk.average_overlap(batch, [0, 1, 2])
