@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from .agreement import kendalls_w
 from .folder import open_info, shard_files, taxonomy_of
-from .ranking import PAD, kendalls_w
+from .ranking import PAD
 
 STAT_COLUMNS = ["split", "object_id", "source_image_id", "rankings", "labeller_ids"]
 

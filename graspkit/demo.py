@@ -165,15 +165,10 @@ def stage_label(ctx: DemoContext) -> StageResult:
     import pandas as pd
 
     from acquisition.sim.world import true_log_worths
+    from dataset.agreement import consensus_ranking, kendalls_w
     from dataset.ids import parse_capture_id, split_image_id
     from dataset.plackett_luce import fit
-    from dataset.ranking import (
-        average_overlap,
-        average_overlap_chance,
-        consensus_ranking,
-        kendalls_w,
-        ranking_from_scores,
-    )
+    from dataset.ranking import average_overlap, average_overlap_chance, ranking_from_scores
     from labelling_app import add_labeller, export_rankings, import_images, init_study
     from labelling_app.client import LabellerClient
     from labelling_app.server import serve_in_thread

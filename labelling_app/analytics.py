@@ -12,7 +12,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from dataset.ranking import consensus_ranking, kendall_tau, kendalls_w, leave_one_out_tau
+from dataset.agreement import consensus_ranking, kendalls_w, leave_one_out_tau
+from dataset.ranking import kendall_tau
 
 
 def _by_image(rows) -> dict[str, list[dict]]:

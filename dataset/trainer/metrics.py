@@ -30,14 +30,12 @@ import math
 import numpy as np
 
 from .. import plackett_luce as pl
+from ..agreement import consensus_ranking, labeller_ceiling_ao, plurality_top1
 from ..ranking import (
     PAD,
     average_overlap,
     average_overlap_chance,
-    consensus_ranking,
     kendall_tau,
-    labeller_ceiling_ao,
-    plurality_top1,
     ranking_from_scores,
 )
 from ..taxonomy import Taxonomy

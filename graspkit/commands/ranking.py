@@ -44,8 +44,9 @@ def cmd_chance(args) -> int:
 
 
 def cmd_fit(args) -> int:
+    from dataset.agreement import consensus_ranking, kendalls_w
     from dataset.plackett_luce import fit, top1_probabilities
-    from dataset.ranking import consensus_ranking, indices_to_names, kendalls_w
+    from dataset.ranking import indices_to_names
 
     tax = _taxonomy(args)
     rankings = [_parse(r, tax) for r in args.rankings]

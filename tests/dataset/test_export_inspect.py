@@ -12,9 +12,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from dataset.agreement import kendalls_w
 from dataset.export import export_dataset, parse_size
 from dataset.inspect import dataset_stats, format_stats, render_preview
-from dataset.ranking import kendalls_w
 from graspkit.cli import main
 
 

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dataset import agreement
 from dataset import ranking as rk
 
 
@@ -62,18 +63,18 @@ def test_top1_and_plurality():
     assert rk.top1_agreement([2, 0, 1], [2, 1, 0]) == 1.0
     assert rk.top1_agreement([0, 2, 1], [2, 1, 0]) == 0.0
     rankings = [[1, 0, 2], [1, 2, 0], [0, 1, 2]]
-    assert rk.plurality_top1(rankings, 3) == 1
+    assert agreement.plurality_top1(rankings, 3) == 1
 
 
 def test_consensus_and_agreement():
     rankings = np.array([[0, 1, 2, 3, 4]] * 6 + [[1, 0, 2, 3, 4]] * 3 + [[4, 3, 2, 1, 0]])
-    assert rk.consensus_ranking(rankings).tolist() == [0, 1, 2, 3, 4]
-    assert rk.consensus_ranking(rankings, method="pl").tolist() == [0, 1, 2, 3, 4]
-    assert rk.kendalls_w([[0, 1, 2]] * 4) == pytest.approx(1.0)
-    assert rk.kendalls_w([[0, 1, 2], [2, 1, 0]]) == pytest.approx(0.0)
-    loo = rk.leave_one_out_tau(rankings)
+    assert agreement.consensus_ranking(rankings).tolist() == [0, 1, 2, 3, 4]
+    assert agreement.consensus_ranking(rankings, method="pl").tolist() == [0, 1, 2, 3, 4]
+    assert agreement.kendalls_w([[0, 1, 2]] * 4) == pytest.approx(1.0)
+    assert agreement.kendalls_w([[0, 1, 2], [2, 1, 0]]) == pytest.approx(0.0)
+    loo = agreement.leave_one_out_tau(rankings)
     assert loo[-1] == -1.0 and loo[0] == 1.0
-    assert 0.6 < rk.labeller_ceiling_ao(rankings) < 1.0
+    assert 0.6 < agreement.labeller_ceiling_ao(rankings) < 1.0
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from dataset.ranking import kendall_tau, kendalls_w, leave_one_out_tau
+from dataset.agreement import kendalls_w, leave_one_out_tau
+from dataset.ranking import kendall_tau
 from labelling_app import analytics
 
 

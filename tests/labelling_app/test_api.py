@@ -164,7 +164,7 @@ def test_admin_password_guessing_is_throttled_per_address(study):
 
 
 def test_admin_page_shows_progress_agreement_and_suspicious(app, make_labeller, study):
-    from dataset.ranking import kendalls_w
+    from dataset.agreement import kendalls_w
 
     labs = [make_labeller(n) for n in ("Ann", "Bob", "Cy")]
     given = {"Ann": [0, 1, 2, 3, 4], "Bob": [0, 1, 2, 4, 3], "Cy": [1, 0, 2, 3, 4]}

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dataset import plackett_luce as pl
-from dataset.ranking import consensus_ranking, positions
+from dataset.agreement import consensus_ranking
+from dataset.ranking import positions
 from dataset.taxonomy import Taxonomy
 from dataset.trainer.evaluate import evaluate_run
 from dataset.trainer.metrics import calibration, evaluate_scores, format_report
