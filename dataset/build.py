@@ -734,12 +734,14 @@ def _finish(config, plan: BuildPlan, records, out: Path, fingerprint, aug, taxon
 
 
 def _version() -> str:
-    try:
-        from graspkit import __version__
+    """graspkit's installed version, from the package metadata (not ``import graspkit``:
+    the dataset layer does not depend on the CLI package)."""
+    from importlib.metadata import PackageNotFoundError, version
 
-        return __version__
-    except Exception:  # pragma: no cover
-        return "unknown"
+    try:
+        return version("graspkit")
+    except PackageNotFoundError:  # a source tree that is not installed
+        return "0.0.0+unknown"
 
 
 def _module_version(name: str) -> str:
