@@ -446,7 +446,10 @@ class OnlineClock:
     With a device counter (``seq``, cameras) the index is the counter. Without one (the
     MYO's EMG with its round-robin phase, its IMU with nothing) the index is the causal
     Viterbi path of :mod:`acquisition.sync_numbering`: final once ``hold`` later items have
-    arrived, provisional until then (the recorder writes an item when it is ``hold`` old).
+    arrived and no numbering within ``margin`` of the best disagrees on it (at the latest
+    once ``max_hold`` have), provisional until then; the recorder writes an item once it is
+    final (:attr:`n_final`). A congested link (every packet 5-10 periods late for a second)
+    looks locally like a lost run of four; the on-time packets after it decide.
     The line is refitted every ``refit_every`` items over the current segment, so writing
     never waits for the end of the trial. :meth:`final_model` renumbers the whole trial
     offline; both use the same method. With a ``ref`` clock (the IMU's: its armband's EMG)
@@ -457,7 +460,8 @@ class OnlineClock:
 
     def __init__(self, stream: str, rate_hz: float, modulus: int | None = None,
                  latency_ns: float = 0.0, max_gap_ns: float = DEFAULT_MAX_GAP_S * 1e9,
-                 refit_every: int = 16, hold: int = 40, costs: NumberingCosts = DEFAULT_COSTS):
+                 refit_every: int = 16, hold: int = 40, costs: NumberingCosts = DEFAULT_COSTS,
+                 max_hold: int = 160, margin: float = 40.0):
         self.stream = stream
         self.rate_hz = rate_hz
         self.period = 1e9 / rate_hz
@@ -483,6 +487,10 @@ class OnlineClock:
         self._fixed_gaps: list[Gap] = []
         self._fixed_gap_pos: list[int] = []  # position (in arrival order) of the item after each gap
         self.hold = hold
+        # an index is final once ``hold`` later items arrived and every numbering within
+        # ``margin`` of the best agrees on it, or once ``max_hold`` later items arrived
+        self.max_hold = max_hold
+        self.margin = margin
         self.revisions = 0  # provisional indices changed as later items arrived
         self.seq_free = True  # indices come from time (and phases), so claims can be wrong
         self.n_received = 0
@@ -505,6 +513,15 @@ class OnlineClock:
         self._brk: list[tuple[int, float, float]] = []  # (position, ref before, ref after)
         self._order: tuple[int, float] | None = None  # (c, slack) of the current segment
         self._pushed_in_seg = 1
+
+    def _numbering(self, first_index: int) -> FixedLagNumbering:
+        return FixedLagNumbering(first_index, self.hold, self.modulus, self._max_late, self.costs,
+                                 self.max_hold, self.margin)
+
+    @property
+    def n_final(self) -> int:
+        """How many items (in arrival order) have their final index: what may be written."""
+        return self._win0
 
     # -- gaps ----------------------------------------------------------------------------
     def _provisional_gaps(self) -> tuple[list[Gap], list[int]]:
@@ -570,7 +587,7 @@ class OnlineClock:
             if seq is not None:
                 self._seq0 = seq
             else:
-                self._num = FixedLagNumbering(0, self.hold, self.modulus, self._max_late, self.costs)
+                self._num = self._numbering(0)
             self._t.append(t_ns)
             self._idx.append(0)
             self._phase.append(phase)
@@ -625,7 +642,7 @@ class OnlineClock:
             if self.modulus and phase is not None:  # the largest with its phase not above u + 0.5
                 idx = int(candidates(u - 0.5, prev_i + 1, phase, self.modulus, self.modulus)[-1])
             self._append(t_ns, idx, phase, True, idx - prev_i - 1, "lost")
-            self._num = FixedLagNumbering(idx, self.hold, self.modulus, self._max_late, self.costs)
+            self._num = self._numbering(idx)
             self._order, self._brk = None, []
             self._pushed_in_seg = 1
             return idx, idx - prev_i - 1
@@ -692,7 +709,7 @@ class OnlineClock:
         if self._num.n_final == 0:
             # nothing is final yet: number the segment's items again, now with their bounds
             # (those pushed before the fit would otherwise keep their unbounded mistakes)
-            self._num = FixedLagNumbering(self._idx[s0], self.hold, self.modulus, self._max_late, self.costs)
+            self._num = self._numbering(self._idx[s0])
             x0 = self._idx[s0]
             for p, b, a in rows[:-1]:
                 lo, hi = order_bounds(np.array([b]), np.array([a]), *self._order, self.ref_ratio)

@@ -56,7 +56,7 @@ class NumberingCosts:
     # per period outside a packet's *order bounds* (the index range its arrival among the
     # other stream's packets allows: :func:`acquisition.sync.order_bounds`), every packet
     order_weight: float = 10.0
-    beam: float = 30.0  # paths costlier than the best by this are dropped
+    beam: float = 60.0  # paths costlier than the best by this are dropped (above OnlineClock.margin)
     max_states: int = 64
 
 
@@ -177,8 +177,12 @@ class FixedLagNumbering:
     best indices of the newest ``hold`` (``provisional``); older ones are ``final``."""
 
     def __init__(self, first_index: int, hold: int, modulus: int | None, max_late: float,
-                 c: NumberingCosts = DEFAULT_COSTS):
+                 c: NumberingCosts = DEFAULT_COSTS, max_hold: int | None = None, margin: float = 0.0):
         self.hold = hold
+        # ``margin`` > 0: the oldest index is made final only once every path within
+        # ``margin`` of the best agrees on it, or ``max_hold`` packets are held
+        self.max_hold = hold if max_hold is None else max(hold, max_hold)
+        self.margin = margin
         self.modulus = modulus
         self.max_late = max_late
         self.c = c
@@ -205,7 +209,10 @@ class FixedLagNumbering:
         self.layers.append((self._idx, par))
         out = []
         while len(self.layers) > self.hold:
-            out.append(self._fix_oldest())
+            v = self._fix_oldest(force=len(self.layers) > self.max_hold)
+            if v is None:
+                break
+            out.append(v)
         return out
 
     def _best(self, eager: float = 1.0) -> int:
@@ -224,13 +231,19 @@ class FixedLagNumbering:
             s = int(lp[s])
         return out[::-1]
 
-    def _fix_oldest(self) -> int:
+    def _fix_oldest(self, force: bool = True) -> int | None:
         layers = list(self.layers)
         # ancestor, in the oldest layer, of every state of the newest
         anc = np.arange(self._idx.size)
         for _li, lp in reversed(layers[1:]):
             anc = lp[anc]
-        best = int(anc[self._best(0.0 if self._open else 1.0)])
+        eager = 0.0 if self._open else 1.0
+        s = self._best(eager)
+        best = int(anc[s])
+        if not force and self.margin > 0:
+            tot = self._cost + (0.0 if self._u is None else eager * late_cost(self._u - self._idx, self.c))
+            if np.any((tot <= tot[s] + self.margin) & (anc != best)):
+                return None  # a close rival path numbers it otherwise: wait for evidence
         keep = anc == best
         if not keep.all():
             self._idx, self._cost = self._idx[keep], self._cost[keep]

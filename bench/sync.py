@@ -1,7 +1,8 @@
 """Sync accuracy on the simulated MYO, one row per stress scenario, EMG and IMU.
 
 Per scenario and stream, for the numbering and times as the recorder writes them online
-(each packet once ``hold`` newer ones arrived) and for the offline refit stored in the file:
+(each packet once its index is final: ``hold`` newer ones arrived and no close rival
+numbering is left) and for the offline refit stored in the file:
 p99 |error| of the corrected times against the simulator's truth after removing one
 constant offset (ms), the fraction of packets on their true index, and lost packets
 reported / truly lost. Goals: p99 < 2 ms, >= 99.9 % on the true index, lost within 2 %.
@@ -48,17 +49,18 @@ SCENARIOS = {
 
 
 def online(r, ch, rate, modulus, latency):
-    """Index and corrected time of each packet as written (``hold`` packets late)."""
+    """Index and corrected time of each packet as written (once final: ``OnlineClock.n_final``)."""
     oc = OnlineClock("s", rate, modulus=modulus, latency_ns=latency)
     idx = np.empty(r.size, dtype=np.int64)
     est = np.empty(r.size)
+    done = 0
     for i in range(r.size):
         oc.add(int(r[i]), phase=None if ch is None else int(ch[i]))
-        j = i - oc.hold
-        if j >= 0:
+        for j in range(done, oc.n_final):
             idx[j] = oc.index_at(j)
             est[j] = oc.time_of(idx[j])
-    for j in range(max(0, r.size - oc.hold), r.size):
+        done = max(done, oc.n_final)
+    for j in range(done, r.size):
         idx[j] = oc.index_at(j)
         est[j] = oc.time_of(idx[j])
     d = np.diff(idx)
@@ -74,19 +76,18 @@ def online_pair(re, ch, ri, latency):
     idx = np.empty(ri.size, dtype=np.int64)
     est = np.empty(ri.size)
     order = np.argsort(np.concatenate([re, ri]), kind="stable")
-    n_i = 0
+    done = 0
     for k in order:
         if k < re.size:
             emg.add(int(re[k]), phase=int(ch[k]))
             continue
         oc.add(int(ri[k - re.size]))
-        n_i += 1
-        j = n_i - 1 - oc.hold
-        if j >= 0:
+        for j in range(done, oc.n_final):
             idx[j] = oc.index_at(j)
             est[j] = oc.time_of(idx[j])
+        done = max(done, oc.n_final)
     oc.settle()
-    for j in range(max(0, ri.size - oc.hold), ri.size):
+    for j in range(done, ri.size):
         idx[j] = oc.index_at(j)
         est[j] = oc.time_of(idx[j])
     d = np.diff(idx)

@@ -157,12 +157,13 @@ class _Trial:
                      **({"missing": int(fields["lost_packets"])} if "lost_packets" in fields else {}))
         self.device_events += 1
 
-    def _flush_held(self, band: _Armband, name: str, keep: int, write) -> None:
-        """Write one stream's held packets in order, all but the newest ``keep`` (whose index
-        may still be revised when a late burst is told apart from a lost run). A jump in the
-        index is a lost run: an ``/events`` gap and a count."""
+    def _flush_held(self, band: _Armband, name: str, keep: bool, write) -> None:
+        """Write one stream's held packets in order: with ``keep`` those whose index is final
+        (``clock.n_final``: at least ``hold`` newer ones arrived and no close rival numbering
+        remains, so a late burst has been told apart from a lost run), else all. A jump in
+        the index is a lost run: an ``/events`` gap and a count."""
         pending, clock = band.pending[name], getattr(band, name).clock
-        while len(pending) > keep:
+        while pending and (not keep or pending[0][0] < clock.n_final):
             pos, p = pending.pop(0)
             idx = clock.index_at(pos)
             last = band.last_idx[name]
@@ -189,8 +190,8 @@ class _Trial:
 
         if not keep:
             imu.settle()  # its newest items may still wait for the EMG's next one
-        self._flush_held(band, "emg", emg.hold if keep else 0, write_emg)
-        self._flush_held(band, "imu", imu.hold if keep else 0, write_imu)
+        self._flush_held(band, "emg", keep, write_emg)
+        self._flush_held(band, "imu", keep, write_imu)
 
     def flush_all(self) -> None:
         for band in self.bands:

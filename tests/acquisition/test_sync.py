@@ -37,10 +37,9 @@ def test_online_clock_matches_offline_indices():
     rec, r, ch, true = _received(tr)
     oc = OnlineClock("emg", 100.0, modulus=4, latency_ns=37e6)
     got = []
-    for t, c in zip(r, ch, strict=True):  # as the recorder writes: once ``hold`` newer arrived
+    for t, c in zip(r, ch, strict=True):  # as the recorder writes: once final
         oc.add(int(t), phase=int(c))
-        if oc.n_received > oc.hold:
-            got.append(oc.index_at(oc.n_received - 1 - oc.hold))
+        got += [oc.index_at(i) for i in range(len(got), oc.n_final)]
     got += [oc.index_at(i) for i in range(len(got), oc.n_received)]
     packets = np.flatnonzero(rec)
     assert got == list(packets - packets[0])
@@ -171,6 +170,7 @@ def _as_written(r, ch, rate, modulus, ref=None):
         feed = iter(zip(*ref, strict=True))
     pending = next(feed, None)
     idx, est = np.empty(r.size, dtype=np.int64), np.empty(r.size)
+    done = 0
     for i in range(r.size):
         while pending is not None and pending[0] <= r[i]:
             emg.add(int(pending[0]), phase=int(pending[1]))
@@ -178,10 +178,11 @@ def _as_written(r, ch, rate, modulus, ref=None):
         oc.add(int(r[i]), phase=None if ch is None else int(ch[i]))
         if i == r.size - 1:
             oc.settle()
-        for j in ([i - oc.hold] if i >= oc.hold else []) + (list(range(max(0, i - oc.hold + 1), i + 1))
-                                                           if i == r.size - 1 else []):
+        # as the recorder writes: each item once its index is final, the rest at the end
+        for j in range(done, r.size if i == r.size - 1 else oc.n_final):
             idx[j] = oc.index_at(j)
             est[j] = oc.time_of(idx[j])
+        done = max(done, oc.n_final)
     return idx, est
 
 
@@ -358,3 +359,25 @@ def test_a_backlog_longer_than_the_hold_after_a_single_loss_keeps_the_numbering(
     t[stall] = t[np.flatnonzero(stall)[-1] + 1] - 1_000_000 + np.arange(stall.sum()) * 20_000
     got, _est = _as_written(t.astype(np.int64), idx % 4, 100.0, 4)
     assert np.array_equal(got - got[0], idx)
+
+
+@pytest.mark.parametrize("margin", [0.0, None])
+def test_a_congested_link_longer_than_the_hold_is_not_taken_for_a_lost_run(margin):
+    """A link whose queue keeps every packet 5-10 periods late for longer than ``hold``
+    (skipped connection events): claiming a run of four makes each delivery look less late,
+    so without waiting for a close rival path to be ruled out (``margin`` 0: final once
+    ``hold`` old) the claim becomes final before the on-time packets after the queue could
+    refute it; with the default it waits for them."""
+    k = np.arange(600)
+    late = np.full(k.size, 0.4)  # periods behind the line
+    c = (k >= 250) & (k < 330)
+    late[c] = 5.0 + 5.0 * ((k[c] - 250) % 6) / 5.0
+    t = np.maximum.accumulate(10**12 + ((k + late) * 10_000_000).astype(np.int64))
+    oc = OnlineClock("emg", 100.0, modulus=4, **({} if margin is None else {"margin": margin}))
+    got = []
+    for x, ph in zip(t, k % 4, strict=True):
+        oc.add(int(x), phase=int(ph))
+        got += [oc.index_at(i) for i in range(len(got), oc.n_final)]
+    got = np.array(got + [oc.index_at(i) for i in range(len(got), oc.n_received)])
+    right = np.array_equal(got - got[0], k)
+    assert right == (margin is None)
