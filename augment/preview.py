@@ -1,14 +1,16 @@
 """Contact sheets of augmented images with their boxes, for people to look at.
 
-``python -m augment.preview --out docs/img/augment_examples.png`` draws the example in
-docs/augment.md from the simulated world: each source photo, its mask outline, and a row
-of augmented copies with their bounding boxes.
+``python -m augment.preview PHOTO... --out sheet.png`` draws, for each photo, the photo in
+its own colours with its mask outline and a row of augmented copies with their boxes.
+The example in docs/augment.md comes from the simulated world through
+``scripts/augment_examples.py`` (augment does not import the acquisition simulator).
 """
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -57,61 +59,60 @@ def _letterbox(img: np.ndarray, wh: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def example_sheet(n_objects: int = 6, copies: int = 5, seed: int = 0) -> np.ndarray:
-    """Source photo with mask outline, then ``copies`` augmented copies, per object."""
-    from acquisition.sim.world import make_world, render_view
-    from augment.masks import overlay
+def outline(image_bgr: np.ndarray, mask: np.ndarray, colour=(0, 0, 255)) -> np.ndarray:
+    """A copy of the photo in its own colours with the mask's outline drawn on it."""
+    img = np.ascontiguousarray(image_bgr).copy()
+    contours, _ = cv2.findContours(np.asarray(mask, np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(img, contours, -1, colour, max(1, img.shape[1] // 400), cv2.LINE_AA)
+    return img
+
+
+def contact_sheet(photos: Sequence[tuple[str, np.ndarray]], copies: int = 5, seed: int = 0,
+                  config=None) -> np.ndarray:
+    """One row per photo: the photo (true colours, mask outline), then ``copies`` augmented
+    copies with their boxes. ``photos`` are ``(name, BGR image)`` pairs; each is segmented
+    as a build would segment it."""
     from augment.pipeline import AugmentConfig, AugmentItem, augment_batch
     from augment.segment import segment
 
-    cfg = AugmentConfig(rotation_deg=15, flip=True, scale_range=(0.8, 1.25))
+    cfg = config or AugmentConfig(rotation_deg=15, flip=True, scale_range=(0.8, 1.25))
     tiles = []
-    for obj in make_world(n_objects, seed=seed):
-        img, _ = render_view(obj, "h000_v000", "hand", seed=seed)
+    for name, img in photos:
         res = segment(img)
-        src = _letterbox(overlay(img, res.mask), cfg.wh)
-        tiles.append(draw_box(src, None, caption=f"{obj.object_id} source"))
-        for r in augment_batch([AugmentItem(obj.object_id, img, res.mask, copies)], cfg, seed):
+        tiles.append(draw_box(_letterbox(outline(img, res.mask), cfg.wh), None, caption=f"{name} source"))
+        for r in augment_batch([AugmentItem(name, img, res.mask, copies)], cfg, seed):
             b = r.params.get("blur_kernel", 0)
             tiles.append(draw_box(r.image, r.bbox, caption=f"#{r.copy_index} x{r.params['scale_factor']:.2f} blur {b}"))
     return sheet(tiles, copies + 1)
 
 
-def review_example(seed: int = 0) -> np.ndarray:
-    """What ``export_for_review`` writes for a flagged photo: two objects in view."""
-    from acquisition.sim.world import make_world, render_view
-    from augment.masks import review_overlay
-    from augment.segment import segment
-
-    world = make_world(6, seed=seed)
-    a, _ = render_view(world[3], "h000_v000", "hand", size=(800, 1200), seed=seed)
-    b, _ = render_view(world[5], "h090_v000", "hand", size=(800, 1200), seed=seed + 1)
-    img = np.ascontiguousarray(np.hstack([a, b]))
-    vis = review_overlay(img, segment(img), scale=1.0, line_px=40, x_px=20, max_chars=90)
-    return cv2.resize(vis, (800, 600), interpolation=cv2.INTER_AREA)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="draw example augmentations with their boxes")
-    ap.add_argument("--out", default="docs/img/augment_examples.png")
-    ap.add_argument("--objects", type=int, default=6)
+    ap = argparse.ArgumentParser(
+        description="draw augmented copies of your own hand-view photos with their boxes "
+                    "(the docs' example from the simulated world: scripts/augment_examples.py)")
+    ap.add_argument("photos", nargs="+", help="photo files (JPEG/PNG), one row each")
+    ap.add_argument("--out", required=True, help="PNG to write")
     ap.add_argument("--copies", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--review-out", default=None, help="also draw a flagged-mask example here")
     ap.add_argument("--shrink", type=float, default=1.0,
                     help="scale the sheet by this factor (noise compresses badly: < 1 = smaller file)")
     a = ap.parse_args(argv)
-    img = example_sheet(a.objects, a.copies, a.seed)
-    if a.shrink != 1.0:
-        img = cv2.resize(img, None, fx=a.shrink, fy=a.shrink, interpolation=cv2.INTER_AREA)
-    if not cv2.imwrite(a.out, img):
-        raise SystemExit(f"could not write {a.out}")
+    photos = []
+    for f in a.photos:
+        img = cv2.imread(f, cv2.IMREAD_COLOR)
+        if img is None:
+            raise SystemExit(f"{f}: not an image OpenCV can read; pass JPEG or PNG photos")
+        photos.append((Path(f).stem, img))
+    write_sheet(contact_sheet(photos, a.copies, a.seed), a.out, a.shrink)
     print(a.out)
-    if a.review_out:
-        if not cv2.imwrite(a.review_out, review_example(a.seed)):
-            raise SystemExit(f"could not write {a.review_out}")
-        print(a.review_out)
     return 0
+
+
+def write_sheet(img: np.ndarray, out: str | Path, shrink: float = 1.0) -> None:
+    if shrink != 1.0:
+        img = cv2.resize(img, None, fx=shrink, fy=shrink, interpolation=cv2.INTER_AREA)
+    if not cv2.imwrite(str(out), img):
+        raise SystemExit(f"could not write {out}")
 
 
 if __name__ == "__main__":
