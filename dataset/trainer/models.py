@@ -2,7 +2,13 @@
 
 The study used GoogLeNet, Inception-v3 and ResNet-50, ImageNet-initialised, with the
 1000-way classifier replaced. ``resnet18`` and ``mobilenet_v3_small`` are there for CPUs,
-``tiny`` (a 4-layer CNN) for tests and demos that must train in seconds.
+``tiny`` (a 4-layer CNN) for tests and demos that must train in seconds. Any other
+torchvision classification model works by name (``torchvision.models.get_model``, e.g.
+``vit_b_16``, ``convnext_tiny``, ``efficientnet_b0``): :func:`replace_output_layer` finds
+the layer that produces the 1000 ImageNet outputs, whatever its attribute path (``fc``,
+``classifier.6``, ``heads.head``), and swaps it for one with n outputs. GoogLeNet and
+Inception-v3 are built without their auxiliary heads. The names the docs and the CLI
+list live in :data:`dataset.trainer.config.BACKBONES`.
 
 Heads:
 * ``logworth`` (default): the linear outputs are the PL log-worths ``s``; P(grasp first)
@@ -54,54 +60,83 @@ class TinyCNN(nn.Module):
         return self.fc(self.features(x))
 
 
-def _torchvision(backbone: str, imagenet: bool) -> nn.Module:
+def torchvision_backbones() -> list[str]:
+    """Every torchvision classification model name (``torchvision.models.list_models``)."""
     import torchvision.models as tvm
 
+    return tvm.list_models(module=tvm)
+
+
+#: builder keyword that fixes the input size, for models with a fixed-size input
+_SIZE_KWARG = {"vit_": "image_size", "maxvit_": "input_size"}
+
+
+def _torchvision(backbone: str, imagenet: bool, image_size: int | None = None) -> nn.Module:
+    """``torchvision.models.get_model(backbone)`` (or the tiny CNN), 1000-way as built."""
     if backbone == "tiny":
         if imagenet:
             raise ValueError("the tiny CNN has no ImageNet weights; use --weights none")
         return TinyCNN()
-    builders = {
-        "googlenet": (tvm.googlenet, tvm.GoogLeNet_Weights),
-        "inception_v3": (tvm.inception_v3, tvm.Inception_V3_Weights),
-        "resnet50": (tvm.resnet50, tvm.ResNet50_Weights),
-        "resnet18": (tvm.resnet18, tvm.ResNet18_Weights),
-        "mobilenet_v3_small": (tvm.mobilenet_v3_small, tvm.MobileNet_V3_Small_Weights),
-    }
-    fn, enum = builders[backbone]
-    kwargs = {}
-    if backbone in ("googlenet", "inception_v3"):
+    import torchvision.models as tvm
+
+    if backbone not in torchvision_backbones():
+        raise ValueError(f"unknown backbone {backbone!r}; choose one of {', '.join(BACKBONES)} or another "
+                         f"torchvision classification model (torchvision.models.list_models())")
+    kwargs: dict = {}
+    if backbone in ("googlenet", "inception_v3"):  # no auxiliary heads: one output
         kwargs = {"aux_logits": False} if imagenet else {"aux_logits": False, "init_weights": True}
+    for prefix, key in _SIZE_KWARG.items():
+        if backbone.startswith(prefix) and image_size is not None:
+            kwargs[key] = image_size
     if imagenet:
+        weights = tvm.get_model_weights(backbone).DEFAULT
         try:
-            return fn(weights=enum.DEFAULT, **kwargs)
+            return tvm.get_model(backbone, weights=weights, **kwargs)
         except Exception as exc:  # URLError, HTTPError, hash mismatch ...
             raise ValueError(
                 f"could not get torchvision's ImageNet weights for {backbone} ({exc}); they are "
                 f"downloaded on first use, so this needs internet once. Offline: download "
-                f"{enum.DEFAULT.url} elsewhere and pass --weights PATH"
+                f"{weights.url} elsewhere and pass --weights PATH"
             ) from None
-    return fn(weights=None, **kwargs)
+    return tvm.get_model(backbone, weights=None, **kwargs)
 
 
-def _last_linear(model: nn.Module) -> tuple[nn.Module, str]:
-    """(parent module, attribute) of the classifier's final Linear layer."""
-    if isinstance(getattr(model, "fc", None), nn.Linear):
-        return model, "fc"
-    cls = getattr(model, "classifier", None)
-    if isinstance(cls, nn.Sequential) and isinstance(cls[-1], nn.Linear):
-        return cls, str(len(cls) - 1)
-    raise TypeError(f"do not know the last layer of {type(model).__name__}")
+def output_layer(model: nn.Module, n_out: int = 1000) -> str:
+    """Dotted path of the layer that produces the classifier's output: the last
+    ``nn.Linear`` with ``n_out`` outputs (``fc``, ``classifier.6``, ``heads.head``, ...), or
+    for models that end in a 1x1 convolution (SqueezeNet) the last such ``nn.Conv2d``."""
+    linear = [name for name, m in model.named_modules() if isinstance(m, nn.Linear) and m.out_features == n_out]
+    if linear:
+        return linear[-1]
+    conv = [name for name, m in model.named_modules()
+            if isinstance(m, nn.Conv2d) and m.out_channels == n_out and m.kernel_size == (1, 1)]
+    if conv:
+        return conv[-1]
+    raise TypeError(f"do not know the output layer of {type(model).__name__}: no Linear with {n_out} outputs")
 
 
-def _load_backbone_state(model: nn.Module, obj, path: Path) -> None:
-    """Load a torchvision-format state dict; the 1000-way classifier may differ in shape."""
+def replace_output_layer(model: nn.Module, n: int, n_out: int = 1000) -> str:
+    """Swap the output layer (:func:`output_layer`) for a fresh one with ``n`` outputs."""
+    path = output_layer(model, n_out)
+    parent_path, _, attr = path.rpartition(".")
+    parent = model.get_submodule(parent_path)
+    old = getattr(parent, attr)
+    if isinstance(old, nn.Linear):
+        new = nn.Linear(old.in_features, n)
+    else:
+        new = nn.Conv2d(old.in_channels, n, kernel_size=1)
+    setattr(parent, attr, new)
+    return path
+
+
+def _load_backbone_state(model: nn.Module, obj, path: Path, head: str) -> None:
+    """Load a torchvision-format state dict; the 1000-way output layer ``head`` may differ."""
     state = obj.get("state_dict", obj) if isinstance(obj, dict) else None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"{path} is not a state dict of tensors (torch.save(model.state_dict(), path))")
     own = model.state_dict()
     usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
-    missing = [k for k in own if k not in usable and not k.startswith(("fc.", "classifier."))]
+    missing = [k for k in own if k not in usable and not k.startswith(head + ".")]
     if missing:
         raise ValueError(
             f"{path} does not fit this backbone: {len(missing)} weight(s) missing or of another "
@@ -113,10 +148,9 @@ def _load_backbone_state(model: nn.Module, obj, path: Path) -> None:
 class GraspNet(nn.Module):
     """Backbone + n outputs -> PL log-worths (B, n)."""
 
-    def __init__(self, backbone: str, n: int, head: str = "logworth", weights: str = "none") -> None:
+    def __init__(self, backbone: str, n: int, head: str = "logworth", weights: str = "none",
+                 image_size: int | None = None) -> None:
         super().__init__()
-        if backbone not in BACKBONES:
-            raise ValueError(f"unknown backbone {backbone!r}; choose one of {', '.join(BACKBONES)}")
         if head not in HEADS:
             raise ValueError(f"unknown head {head!r}; choose 'logworth' or 'sigmoid'")
         if n < 2:
@@ -124,7 +158,8 @@ class GraspNet(nn.Module):
         weights = str(weights or "none")
         checkpoint_state = None
         imagenet = weights.lower() == "imagenet"
-        net = _torchvision(backbone, imagenet)
+        net = _torchvision(backbone, imagenet, image_size)
+        out_layer = output_layer(net)
         if weights.lower() not in ("none", "imagenet"):
             path = Path(weights)
             if not path.is_file():
@@ -136,10 +171,8 @@ class GraspNet(nn.Module):
             if isinstance(obj, dict) and obj.get("format") == CHECKPOINT_FORMAT:
                 checkpoint_state = obj["model"]
             else:
-                _load_backbone_state(net, obj, path)
-        parent, attr = _last_linear(net)
-        old = getattr(parent, attr)
-        setattr(parent, attr, nn.Linear(old.in_features, n))
+                _load_backbone_state(net, obj, path, out_layer)
+        replace_output_layer(net, n)
         self.backbone = net
         self.backbone_name = backbone
         self.head = head
@@ -161,11 +194,21 @@ class GraspNet(nn.Module):
         return out
 
 
-def build_model(backbone: str, n: int, head: str = "logworth", weights: str = "none") -> GraspNet:
-    return GraspNet(backbone, n, head=head, weights=weights)
+def build_model(backbone: str, n: int, head: str = "logworth", weights: str = "none",
+                image_size: int | None = None) -> GraspNet:
+    """``backbone`` (``tiny`` or any torchvision classification model) with ``n`` outputs.
+
+    ``image_size`` is passed to models with a fixed input size (ViT, MaxViT) and ignored
+    by the others.
+    """
+    return GraspNet(backbone, n, head=head, weights=weights, image_size=image_size)
 
 
 def check_image_size(backbone: str, image_size: int) -> None:
     need = MIN_SIZE.get(backbone, 16)
     if image_size < need:
         raise ValueError(f"{backbone} needs images of at least {need} px; got --image-size {image_size}")
+    patch = backbone.rsplit("_", 1)[-1]
+    if backbone.startswith("vit_") and patch.isdigit() and image_size % int(patch):
+        raise ValueError(f"{backbone} cuts images into {patch} px patches: --image-size must be a "
+                         f"multiple of {patch}, got {image_size}")

@@ -24,7 +24,8 @@ def load_checkpoint(run: str | Path, which: str = "best", device: str = "cpu"):
 
     ckpt = read_checkpoint(checkpoint_path(run, which), device="cpu")
     spec = ckpt["model_spec"]
-    model = build_model(spec["backbone"], spec["n"], head=spec["head"], weights="none")
+    model = build_model(spec["backbone"], spec["n"], head=spec["head"], weights="none",
+                        image_size=spec.get("image_size"))
     model.load_state_dict(ckpt["model"])
     model.to(device).eval()
     return model, ckpt

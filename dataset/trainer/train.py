@@ -257,7 +257,7 @@ def load_data(cfg: TrainConfig, rank: int, world: int) -> RunData:
 
 
 def make_engine(cfg: TrainConfig, n: int, device: torch.device, steps_per_epoch: int) -> Engine:
-    model = build_model(cfg.backbone, n, head=cfg.head, weights=cfg.weights).to(device)
+    model = build_model(cfg.backbone, n, head=cfg.head, weights=cfg.weights, image_size=cfg.image_size).to(device)
     optimizer = make_optimizer(cfg, model.parameters())
     scheduler = make_scheduler(cfg, optimizer, steps_per_epoch)
     use_amp = cfg.amp and device.type == "cuda"

@@ -118,6 +118,24 @@ def test_torchvision_backbones_output_n_log_worths(backbone):
     assert out.shape == (2, 4)
 
 
+def test_any_torchvision_classifier_gets_n_outputs_vit_included():
+    from dataset.trainer.models import output_layer, torchvision_backbones
+
+    assert {"vit_b_16", "convnext_tiny", "squeezenet1_0"} <= set(torchvision_backbones())
+    torch.manual_seed(0)
+    model = build_model("vit_b_32", 5, image_size=32).eval()
+    assert output_layer(model.backbone, 5) == "heads.head"
+    with torch.no_grad():
+        out = model(torch.randn(2, 3, 32, 32))
+    assert out.shape == (2, 5) and torch.isfinite(out).all()
+    sq = build_model("squeezenet1_1", 3).eval()
+    assert output_layer(sq.backbone, 3) == "classifier.1"
+    with torch.no_grad():
+        assert sq(torch.randn(1, 3, 64, 64)).shape == (1, 3)
+    with pytest.raises(ValueError, match="multiple of 32"):
+        train(cfg("unused", "unused", backbone="vit_b_32", image_size=48))
+
+
 def test_weights_from_a_local_state_dict(tmp_path):
     import torchvision
 
