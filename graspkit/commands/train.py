@@ -1,13 +1,57 @@
 """``graspkit train``: fit a grasp network on a Parquet dataset's ranking labels.
 
-Thin wrapper over :func:`dataset.trainer.train.train` (and :func:`dataset.trainer.sweep.run_paper_grid`
-for ``--sweep``). Under ``torchrun --nproc_per_node K -m graspkit train ...`` the same
-command trains with DistributedDataParallel.
+Thin wrapper over :func:`dataset.trainer.train.train` (and
+:func:`dataset.trainer.sweep.run_paper_grid` for ``--sweep``). Its options are the fields
+of :class:`dataset.trainer.config.TrainConfig`, defaults included
+(:mod:`graspkit.commands.options`). Under ``torchrun --nproc_per_node K -m graspkit train
+...`` the same command trains with DistributedDataParallel.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from dataset.trainer.config import (
+    BACKBONES,
+    HEADS,
+    MODALITIES,
+    OPTIMIZERS,
+    SCHEDULES,
+    SignalTrainConfig,
+    TrainConfig,
+)
+
+from .options import add_dataclass_arguments, dataclass_from_args, field_default
+
+#: help per TrainConfig field (the defaults come from the dataclass)
+HELP = {
+    "data": "dataset folder (meta/info.json, data/*.parquet)",
+    "out": "run folder to write (for --sweep: the sweep folder)",
+    "backbone": f"{', '.join(BACKBONES)}, or any other torchvision classification model "
+    "(e.g. vit_b_16 with --image-size 224, convnext_tiny, efficientnet_b0)",
+    "weights": "none, imagenet (downloads once) or PATH",
+    "head": "sigmoid = the paper's worth = sigmoid(x)",
+    "epochs": None,
+    "batch_size": "per process",
+    "weight_decay": "L2 coefficient",
+    "schedule": "learning rate per step: constant, or cosine (linear warm-up, then half a "
+    "cosine down to lr x --min-lr-ratio at the last step)",
+    "warmup_epochs": "cosine: warm up linearly from lr/10 over this many epochs",
+    "min_lr_ratio": "cosine: the last step's lr / lr",
+    "augment": "no crop/mirror/brightness changes",
+    "device": "auto, cpu or cuda",
+    "workers": "DataLoader worker processes",
+    "amp": "no mixed precision on GPU",
+    "patience": "early stopping on val NLL (0: off)",
+    "min_delta": "smallest fall of the monitored NLL that counts as an improvement",
+    "val_split": "auto = 'validation' or 'val', whichever exists; 'none' = no validation",
+    "resume": "continue RUN from RUN/last.pt",
+    "max_loss": "a step NLL above this is divergence (default: 100 x the chance NLL)",
+    "progress": "no progress bars",
+    "plots": "no PNG training curves",
+}
+FLAGS = {"progress": "--quiet"}
+CHOICES = {"head": HEADS, "optimizer": OPTIMIZERS, "schedule": SCHEDULES}
 
 
 def register(subparsers) -> None:
@@ -19,38 +63,9 @@ def register(subparsers) -> None:
         "RUN/last.pt and RUN/plots/.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--data", required=True, help="dataset folder (meta/info.json, data/*.parquet)")
-    p.add_argument("--out", required=True, help="run folder to write (for --sweep: the sweep folder)")
-    p.add_argument("--backbone", default="resnet18",
-                   help="googlenet, inception_v3, resnet50, resnet18, mobilenet_v3_small or tiny")
-    p.add_argument("--weights", default="none", help="none, imagenet (downloads once) or PATH")
-    p.add_argument("--head", default="logworth", choices=["logworth", "sigmoid"],
-                   help="sigmoid = the paper's worth = sigmoid(x)")
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--batch-size", type=int, default=32, help="per process")
-    p.add_argument("--weight-decay", type=float, default=0.0, help="L2 coefficient")
-    p.add_argument("--optimizer", default="adam", choices=["adam", "sgd", "adamw"])
-    p.add_argument("--schedule", default="constant", choices=["constant", "cosine"],
-                   help="learning rate per step: constant, or cosine (linear warm-up, then "
-                   "half a cosine down to lr x --min-lr-ratio at the last step)")
-    p.add_argument("--warmup-epochs", type=float, default=0.0,
-                   help="cosine: warm up linearly from lr/10 over this many epochs")
-    p.add_argument("--min-lr-ratio", type=float, default=0.0, help="cosine: the last step's lr / lr")
-    p.add_argument("--image-size", type=int, default=224)
-    p.add_argument("--no-augment", action="store_true", help="no crop/mirror/brightness changes")
-    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    p.add_argument("--no-amp", action="store_true", help="no mixed precision on GPU")
-    p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--patience", type=int, default=5, help="early stopping on val NLL (0: off)")
-    p.add_argument("--train-split", default="train")
-    p.add_argument("--val-split", default="auto",
-                   help="auto = 'validation' or 'val', whichever exists; 'none' = no validation")
-    p.add_argument("--max-steps-per-epoch", type=int, default=None)
-    p.add_argument("--resume", action="store_true", help="continue RUN from RUN/last.pt")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument("--modality", default="image", choices=["image", "emg", "imu", "image+emg"],
+    add_dataclass_arguments(p, TrainConfig, help={k: v for k, v in HELP.items() if v}, flags=FLAGS,
+                            choices=CHOICES)
+    p.add_argument("--modality", default=MODALITIES[0], choices=MODALITIES,
                    help="image: the CNN on hand-view images; emg / imu: a small 1-D CNN on the trials "
                    "config's signal windows; image+emg: late fusion of image and EMG log-worths")
     p.add_argument("--image-run", default=None,
@@ -63,22 +78,13 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from dataset.trainer.train import TrainConfig, TrainingDiverged, train
+    from dataset.trainer.train import TrainingDiverged, train
     from graspkit.cli import CLIError
 
     if getattr(args, "modality", "image") != "image":
         return _run_signals(args)
 
-    cfg = TrainConfig(
-        data=args.data, out=args.out, backbone=args.backbone, weights=args.weights, head=args.head,
-        epochs=args.epochs, lr=args.lr, batch_size=args.batch_size, weight_decay=args.weight_decay,
-        optimizer=args.optimizer, schedule=args.schedule, warmup_epochs=args.warmup_epochs,
-        min_lr_ratio=args.min_lr_ratio, image_size=args.image_size, augment=not args.no_augment,
-        device=args.device, workers=args.workers, seed=args.seed, amp=not args.no_amp,
-        patience=args.patience, train_split=args.train_split,
-        val_split=args.val_split,
-        resume=args.resume, max_steps_per_epoch=args.max_steps_per_epoch, progress=not args.quiet,
-    )
+    cfg = dataclass_from_args(TrainConfig, args)
     try:
         if args.sweep:
             from dataset.trainer.sweep import run_paper_grid
@@ -97,16 +103,22 @@ def run(args) -> int:
 
 
 def _run_signals(args) -> int:
-    from dataset.trainer.signals import SignalTrainConfig, train_signals
+    """The trials' signal models share the image options; where an option still has the
+    image run's default, the signal run's own default (SignalTrainConfig) applies."""
+    from dataset.trainer.signals import train_signals
     from graspkit.cli import CLIError
+
+    def sig(name):
+        return field_default(SignalTrainConfig, name)
 
     try:
         res = train_signals(SignalTrainConfig(
             data=args.data, out=args.out, modality=args.modality, epochs=args.epochs,
-            lr=args.lr if args.lr != 1e-3 else 3e-3, batch_size=min(args.batch_size, 16),
-            weight_decay=args.weight_decay or 1e-4, seed=args.seed, image_run=args.image_run,
+            lr=args.lr if args.lr != field_default(TrainConfig, "lr") else sig("lr"),
+            batch_size=min(args.batch_size, sig("batch_size")),
+            weight_decay=args.weight_decay or sig("weight_decay"), seed=args.seed, image_run=args.image_run,
             image_epochs=args.epochs, device="cpu" if args.device == "auto" else args.device,
-            patience=args.patience * 2, progress=not args.quiet))
+            patience=args.patience * 2, progress=args.progress))
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     print(f"{args.modality}: {res['epochs_completed']} epochs, best NLL {res['best_nll']:.4f} at epoch "

@@ -73,3 +73,35 @@ def check_defaults(parser: argparse.ArgumentParser, cls, skip=()) -> int:
                 assert action.default == (tuple(want) if isinstance(want, list) else want), action.dest
             checked += 1
     return checked
+
+
+def test_train_options_are_trainconfigs_fields_with_its_defaults():
+    from dataset.trainer.config import TrainConfig
+
+    p = _subparser("train")
+    assert check_defaults(p, TrainConfig) == len(dataclasses.fields(TrainConfig))
+    args = p.parse_args(["--data", "d", "--out", "o"])
+    assert dataclass_from_args(TrainConfig, args) == TrainConfig(data="d", out="o")
+    args = p.parse_args(["--data", "d", "--out", "o", "--no-augment", "--quiet", "--resume",
+                         "--val-split", "none", "--max-steps-per-epoch", "3", "--schedule", "cosine"])
+    cfg = dataclass_from_args(TrainConfig, args)
+    assert (cfg.augment, cfg.progress, cfg.resume, cfg.val_split, cfg.max_steps_per_epoch, cfg.schedule) == (
+        False, False, True, "none", 3, "cosine")
+
+
+@pytest.mark.parametrize(("command", "func"), [("evaluate", "dataset.trainer.evaluate:evaluate_run"),
+                                                ("predict", "dataset.trainer.predict:predict")])
+def test_evaluate_and_predict_defaults_are_their_functions(command, func):
+    """No config dataclass there: the options' defaults must equal the keyword defaults."""
+    import importlib
+    import inspect
+
+    mod, name = func.split(":")
+    params = inspect.signature(getattr(importlib.import_module(mod), name)).parameters
+    p = _subparser(command)
+    checked = 0
+    for action in p._actions:
+        if action.dest in params and params[action.dest].default is not inspect.Parameter.empty:
+            assert action.default == params[action.dest].default, action.dest
+            checked += 1
+    assert checked >= 2
