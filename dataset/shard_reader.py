@@ -5,16 +5,13 @@ evaluator and ``graspkit predict`` share these functions, so an image is decoded
 normalised the same way everywhere, and a bad dataset fails with the same message.
 
 A dataset folder (DESIGN.md, "Dataset") holds ``meta/info.json`` and
-``data/<split>-0000K-of-0000N.parquet``. Rankings are small, so :func:`scan_split` reads
+``data/<split>-0000K-of-0000N.parquet``; :mod:`dataset.folder` opens it. Rankings are small, so :func:`scan_split` reads
 the whole ``rankings`` column up front (validating every ranking against the taxonomy);
 image bytes are read later, one row group at a time.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +21,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from .folder import list_shards, open_info, taxonomy_of
 from .ranking import PAD
 from .schema import check_columns
 from .taxonomy import Taxonomy
@@ -35,66 +33,6 @@ TRAIN_COLUMNS = ("sample_id", "object_id", "image", "rankings")
 #: for randomly initialised ones too keeps one preprocessing path.
 MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
-
-_SHARD = re.compile(r"^(?P<split>.+)-(?P<k>\d{5})-of-(?P<n>\d{5})\.parquet$")
-
-
-# ---------------------------------------------------------------------------------------
-# metadata
-# ---------------------------------------------------------------------------------------
-def load_info(data: str | Path) -> dict:
-    """``meta/info.json`` of a dataset folder, with its taxonomy checked."""
-    data = Path(data)
-    path = data / "meta" / "info.json"
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"{path} not found: --data must be a dataset folder written by "
-            f"`graspkit dataset build` (it holds meta/info.json and data/*.parquet)"
-        )
-    try:
-        info = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path} is not valid JSON ({exc}); rebuild the dataset") from None
-    if "taxonomy" not in info:
-        raise ValueError(f"{path} has no 'taxonomy'; the grasp indices in the rankings cannot be named")
-    Taxonomy.from_dict(info["taxonomy"])  # raises a clear error on a malformed taxonomy
-    return info
-
-
-def taxonomy_of(info: dict) -> Taxonomy:
-    return Taxonomy.from_dict(info["taxonomy"])
-
-
-def list_shards(data: str | Path, split: str) -> list[Path]:
-    """The split's shard files in order; raises if the split has none."""
-    folder = Path(data) / "data"
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{folder} not found: the dataset has no data/ folder of shards")
-    shards = sorted(p for p in folder.glob(f"{split}-*.parquet") if _SHARD.match(p.name))
-    shards = [p for p in shards if _SHARD.match(p.name).group("split") == split]
-    if not shards:
-        present = sorted({m.group("split") for p in folder.glob("*.parquet") if (m := _SHARD.match(p.name))})
-        raise ValueError(
-            f"split {split!r} has no shards in {folder} (expected {split}-00000-of-0000N.parquet); "
-            f"splits present: {present or 'none'}"
-        )
-    return shards
-
-
-def dataset_fingerprint(data: str | Path) -> str:
-    """A short hash of info.json and every shard's name, size and row count.
-
-    Stored in checkpoints so a resumed run or an evaluation can tell it is looking at
-    the dataset the model was trained on, without hashing gigabytes of images.
-    """
-    data = Path(data)
-    h = hashlib.sha256()
-    h.update((data / "meta" / "info.json").read_bytes())
-    for p in sorted((data / "data").glob("*.parquet")):
-        meta = pq.read_metadata(p)
-        h.update(f"{p.name}:{p.stat().st_size}:{meta.num_rows}\n".encode())
-    return h.hexdigest()[:16]
-
 
 # ---------------------------------------------------------------------------------------
 # rankings of a split
@@ -196,7 +134,7 @@ def scan_split(data: str | Path, split: str, taxonomy: Taxonomy | None = None) -
     name other grasps.
     """
     data = Path(data)
-    info = load_info(data)
+    info = open_info(data)
     tax = taxonomy_of(info)
     if taxonomy is not None:
         taxonomy.check_same(tax, where=f"dataset {data}")
@@ -291,3 +229,4 @@ def preprocess(rgb: np.ndarray, image_size: int) -> np.ndarray:
     img = cv2.resize(np.ascontiguousarray(rgb), (image_size, image_size), interpolation=interp)
     x = (img.astype(np.float32) / 255.0 - MEAN) / STD
     return np.ascontiguousarray(x.transpose(2, 0, 1))
+

@@ -63,7 +63,7 @@ def evaluate_run(
     checkpoint). A dataset with another taxonomy is refused; another fingerprint is
     reported in the result (``same_dataset``) so held-out datasets can be evaluated.
     """
-    from ..shard_reader import dataset_fingerprint
+    from ..folder import dataset_fingerprint
     from .predict import load_checkpoint
     from .torch_data import ShardRankingDataset
 

@@ -126,7 +126,8 @@ def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarra
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    from ..shard_reader import decode_image, list_shards
+    from ..folder import list_shards
+    from ..shard_reader import decode_image
 
     want = set(ids)
     out: dict[str, np.ndarray] = {}

@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import plackett_luce as pl
+from ..folder import open_info, taxonomy_of
 from ..schema_trials import TRIALS_DIR
-from ..shard_reader import load_info, taxonomy_of
 from . import run_files
 from .config import MODALITIES, SignalTrainConfig
 from .metrics import evaluate_scores
@@ -230,7 +230,7 @@ def train_signals(cfg: SignalTrainConfig) -> dict:
     np.random.seed(cfg.seed)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    info = load_info(cfg.data)
+    info = open_info(cfg.data)
     tax = taxonomy_of(info)
     sig = _signal_of(cfg.modality)
     tr = load_trials(cfg.data, "train", [sig], tax.n, cfg.window_s)

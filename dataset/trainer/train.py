@@ -42,8 +42,9 @@ import torch.distributed as dist
 from tqdm import tqdm
 
 from .. import plackett_luce as pl
+from ..folder import dataset_fingerprint, open_info, taxonomy_of
 from ..ranking import average_overlap_chance
-from ..shard_reader import dataset_fingerprint, load_info, scan_split, taxonomy_of
+from ..shard_reader import scan_split
 from ..taxonomy import Taxonomy
 from . import run_files
 from .config import SCHEDULES, TrainConfig
@@ -236,7 +237,7 @@ class Progress:
 
 def load_data(cfg: TrainConfig, rank: int, world: int) -> RunData:
     data = Path(cfg.data)
-    info = load_info(data)
+    info = open_info(data)
     tax = taxonomy_of(info)
     fingerprint = dataset_fingerprint(data)
     train_index = scan_split(data, cfg.train_split, tax)

@@ -8,7 +8,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from dataset.shard_reader import dataset_fingerprint, scan_split
+from dataset.folder import dataset_fingerprint
+from dataset.shard_reader import scan_split
 from dataset.taxonomy import Taxonomy
 from dataset.trainer.torch_data import ShardRankingDataset, make_loader
 

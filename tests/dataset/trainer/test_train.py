@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from dataset.shard_reader import dataset_fingerprint
+from dataset.folder import dataset_fingerprint
 from dataset.trainer.models import BACKBONES, build_model
 from dataset.trainer.predict import load_checkpoint
 from dataset.trainer.run_files import read_checkpoint, read_metrics
