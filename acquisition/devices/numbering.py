@@ -1,4 +1,5 @@
-"""Frame numbers from timestamps: the one drop estimator of every camera, real or simulated.
+"""Counting lost items from timestamps (and a counter, where the device has one): the one
+drop estimator of every camera, real or simulated, and of the MYO driver's own counts.
 
 A UVC webcam read through OpenCV gives no frame counter, only each buffer's timestamp
 (``CAP_PROP_POS_MSEC``: the kernel's capture time for V4L2, the stream time for a file).
@@ -11,15 +12,36 @@ more capable than the camera it stands for.
 from __future__ import annotations
 
 
+def lost_between(elapsed_ns: float, period_ns: float, *, modulus: int | None = None, residue: int = 0) -> int:
+    """Items lost between two received ones ``elapsed_ns`` apart on a stream of period
+    ``period_ns``.
+
+    Time alone says about ``elapsed / period - 1`` (a gap of k periods is k - 1 lost). A
+    device counter modulo ``modulus`` (the MYO's four round-robin EMG characteristics) fixes
+    the count modulo ``modulus`` to ``residue``; the answer is then the count with that
+    residue nearest the time estimate, exact while the host's jitter stays under half the
+    counter's span. Jitter below half a period is never a loss.
+    """
+    if modulus is None:
+        if period_ns <= 0 or elapsed_ns <= 0:
+            return 0
+        return max(0, round(elapsed_ns / period_ns) - 1)
+    residue %= modulus
+    if period_ns <= 0:
+        return residue
+    est = elapsed_ns / period_ns - 1
+    return residue + modulus * max(0, round((est - residue) / modulus))
+
+
 def dropped_between(prev_ns: int | None, cur_ns: int, period_ns: int) -> int:
     """Frames missing between two timestamps of a stream with a nominal ``period_ns``.
 
     A gap of ``k`` periods means ``k - 1`` frames were lost; jitter below half a period is
     not a drop. Timestamps that go backwards (a file restarting) count as no drop.
     """
-    if prev_ns is None or period_ns <= 0 or cur_ns <= prev_ns:
+    if prev_ns is None or cur_ns <= prev_ns:
         return 0
-    return max(0, round((cur_ns - prev_ns) / period_ns) - 1)
+    return lost_between(cur_ns - prev_ns, period_ns)
 
 
 class FrameNumbering:

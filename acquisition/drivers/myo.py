@@ -39,6 +39,7 @@ from acquisition.devices.base import (
     ImuPacket,
     host_now_ns,
 )
+from acquisition.devices.numbering import lost_between
 
 from . import myo_protocol as mp
 from .ringqueue import DropOldestQueue
@@ -58,21 +59,13 @@ class Gap:
 
 
 def infer_lost(prev_char: int | None, char: int, elapsed_ns: int, period_ns: int = EMG_PERIOD_NS) -> int:
-    """EMG notifications lost between two received ones.
-
-    The round-robin index says ``lost ≡ char - prev_char - 1 (mod 4)``; host time says roughly
-    ``elapsed / period - 1``. The answer is the count with the right residue nearest the time
-    estimate (host receipt times jitter by a BLE connection interval, which is far less than
-    4 packets, so gaps under 4 are exact).
-    """
+    """EMG notifications lost between two received ones: the round-robin index says
+    ``lost = char - prev_char - 1 (mod 4)``, host time says roughly ``elapsed / period - 1``;
+    :func:`acquisition.devices.numbering.lost_between` takes the count with the right residue
+    nearest the time estimate (gaps under 4 are exact)."""
     if prev_char is None:
         return 0
-    residue = (char - prev_char - 1) % 4
-    if period_ns <= 0:
-        return residue
-    est = elapsed_ns / period_ns - 1
-    k = max(0, round((est - residue) / 4))
-    return residue + 4 * k
+    return lost_between(elapsed_ns, period_ns, modulus=4, residue=char - prev_char - 1)
 
 
 HOLD_PACKETS = 6  # packets held back to tell a delivery stall from a lost round of four
@@ -218,19 +211,10 @@ class MyoArmband(BiosignalSource):
         return BleakClient
 
     async def _find_address(self) -> str:
-        scanner = self._scanner
-        if scanner is None:
-            from bleak import BleakScanner
-
-            scanner = BleakScanner
-        found = await scanner.discover(timeout=self.config.scan_timeout_s, return_adv=True)
+        found = await scan_ble(self.config.scan_timeout_s, self._scanner)
         want = (self.config.device_name or "").lower()
-        matches = []
-        for addr, (dev, adv) in found.items():
-            name = (adv.local_name or dev.name or "")
-            is_myo = mp.CONTROL_SERVICE in [u.lower() for u in (adv.service_uuids or [])]
-            if (want and name.lower() == want) or (not want and is_myo):
-                matches.append((adv.rssi, addr, name))
+        matches = [(r.rssi if r.rssi is not None else -999, r.address, r.name) for r in found
+                   if (want and r.name.lower() == want) or (not want and r.is_myo)]
         if not matches:
             what = f"named {self.config.device_name!r}" if want else "advertising the MYO service"
             raise DeviceError(
@@ -647,18 +631,23 @@ class MyoScanResult:
     is_myo: bool = field(default=True)
 
 
-async def scan_myos(timeout: float = 5.0, scanner: Any = None) -> list[MyoScanResult]:
-    """MYO armbands advertising nearby (by the MYO control service UUID)."""
+async def scan_ble(timeout: float = 5.0, scanner: Any = None) -> list[MyoScanResult]:
+    """Every BLE device a scan sees, each marked whether it advertises the MYO control
+    service: the one scan loop behind ``graspkit devices`` and a driver looking for its
+    armband."""
     if scanner is None:
         from bleak import BleakScanner
 
         scanner = BleakScanner
     found = await scanner.discover(timeout=timeout, return_adv=True)
-    out = []
-    for addr, (dev, adv) in found.items():
-        if mp.CONTROL_SERVICE in [u.lower() for u in (adv.service_uuids or [])]:
-            out.append(MyoScanResult(addr, adv.local_name or dev.name or "", adv.rssi))
-    return out
+    return [MyoScanResult(addr, adv.local_name or dev.name or "", adv.rssi,
+                          mp.CONTROL_SERVICE in [u.lower() for u in (adv.service_uuids or [])])
+            for addr, (dev, adv) in found.items()]
+
+
+async def scan_myos(timeout: float = 5.0, scanner: Any = None) -> list[MyoScanResult]:
+    """MYO armbands advertising nearby (by the MYO control service UUID)."""
+    return [r for r in await scan_ble(timeout, scanner) if r.is_myo]
 
 
 def _run_coroutine(make_coro, timeout: float):
