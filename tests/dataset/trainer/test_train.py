@@ -226,3 +226,14 @@ def test_checkpoints_load_with_weights_only_and_refuse_anything_else(trained_run
         build_model("tiny", 5, weights=str(evil))
     with pytest.raises(ValueError, match="not a graspkit checkpoint"):
         load_checkpoint_file(run / "best.pt", expect=SIGNAL_CHECKPOINT_FORMAT)
+
+
+def test_runs_saved_before_plain_versions_still_load(trained_run, tmp_path):
+    """Older checkpoints stored torch.__version__ (torch's str subclass), not a str."""
+    run, _ = trained_run
+    ckpt = read_checkpoint(run / "best.pt")
+    ckpt["torch_version"] = torch.__version__
+    assert type(ckpt["torch_version"]) is not str
+    torch.save(ckpt, tmp_path / "old.pt")
+    model, loaded = load_checkpoint(tmp_path / "old.pt")
+    assert loaded["epoch"] == ckpt["epoch"] and loaded["torch_version"] == str(torch.__version__)
