@@ -46,6 +46,7 @@ from .taxonomy import Taxonomy
 
 ENGINES = ("process", "ray")
 GROUP_BY = ("object", "session")
+STRATIFY = ("top1", "none")
 STATE_FILE = "meta/build_state.json"
 RECORDS_DIR = "meta/shards"
 
@@ -93,6 +94,8 @@ class BuildConfig:
             raise ValueError(f"--size must be >= 16 pixels, got {self.size}")
         if self.by not in GROUP_BY:
             raise ValueError(f"--by must be one of {GROUP_BY}, got {self.by!r}")
+        if self.stratify not in STRATIFY:
+            raise ValueError(f"--stratify must be one of {STRATIFY}, got {self.stratify!r}")
         if self.engine not in ENGINES:
             raise ValueError(f"--engine must be one of {ENGINES}, got {self.engine!r}")
         if self.shard_rows < 1:

@@ -6,6 +6,33 @@ import argparse
 import json
 import sys
 
+from .options import add_dataclass_arguments, dataclass_from_args
+
+# help of `graspkit dataset build`; the defaults (%(default)s) are BuildConfig's
+BUILD_HELP = {
+    "sessions": "session root with trial MCAP files, or a manifest CSV (or folder with manifest.csv)",
+    "rankings": "rankings export (.parquet/.csv) from `graspkit label export`",
+    "out": "dataset folder to write (a rerun resumes it)",
+    "copies": "augmented copies per photo (default %(default)s)",
+    "size": "output image size in pixels (default %(default)s)",
+    "split": "train fraction of the objects (default %(default)s)",
+    "val_fraction": "validation fraction (default: half of what --split leaves; test gets the rest)",
+    "by": "split unit (default %(default)s)",
+    "stratify": "top1 (default): spread the objects most labellers rank first for each grasp over every "
+                "split; none: plain seeded shuffle of the objects",
+    "seed": "seed of the split and the augmentation (default %(default)s)",
+    "workers": "worker processes (default: CPU count, max 8; here %(default)s)",
+    "engine": "local process pool (default) or Ray Data (pip install 'graspkit[ray]')",
+    "shard_rows": "rows per Parquet shard (default %(default)s)",
+    "jpeg_quality": "JPEG quality of the images (default %(default)s)",
+    "mask_cache": "mask cache folder (default OUT/.cache/masks)",
+    "mask_overrides": "folder of hand-made masks named <image_id>.png",
+    "allow_partial": "accept top-k rankings",
+    "overwrite": "rebuild an OUT made with other sources/settings",
+    "trials": "do not write the trials config (EMG, IMU, events, key frames per trial)",
+    "trial_shard_rows": "trials per data/trials/ shard (default %(default)s)",
+}
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -16,35 +43,13 @@ def register(subparsers) -> None:
     )
     sub = p.add_subparsers(dest="dataset_command", metavar="ACTION")
 
+    from dataset.build import ENGINES, GROUP_BY, STRATIFY, BuildConfig
+
     b = sub.add_parser("build", help="augment photos and write the dataset folder")
-    b.add_argument("--sessions", required=True,
-                   help="session root with trial MCAP files, or a manifest CSV (or folder with manifest.csv)")
-    b.add_argument("--rankings", required=True, help="rankings export (.parquet/.csv) from `graspkit label export`")
-    b.add_argument("--out", required=True, help="dataset folder to write (a rerun resumes it)")
-    b.add_argument("--copies", type=int, default=10, help="augmented copies per photo (default 10)")
-    b.add_argument("--size", type=int, default=224, help="output image size in pixels (default 224)")
-    b.add_argument("--split", type=float, default=0.8, help="train fraction of the objects (default 0.8)")
-    b.add_argument("--val-fraction", type=float, default=None,
-                   help="validation fraction (default: half of what --split leaves; test gets the rest)")
-    b.add_argument("--by", choices=("object", "session"), default="object", help="split unit (default object)")
-    b.add_argument("--stratify", choices=("top1", "none"), default="top1",
-                   help="top1 (default): spread the objects most labellers rank first for each grasp "
-                        "over every split; none: plain seeded shuffle of the objects")
-    b.add_argument("--seed", type=int, default=0, help="seed of the split and the augmentation (default 0)")
-    b.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count, max 8)")
-    b.add_argument("--engine", choices=("process", "ray"), default="process",
-                   help="local process pool (default) or Ray Data (pip install 'graspkit[ray]')")
-    b.add_argument("--shard-rows", type=int, default=1000, help="rows per Parquet shard (default 1000)")
-    b.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality of the images (default 95)")
+    add_dataclass_arguments(b, BuildConfig, exclude=("augment", "segment", "taxonomy"), help=BUILD_HELP,
+                            choices={"by": GROUP_BY, "stratify": STRATIFY, "engine": ENGINES})
     b.add_argument("--taxonomy", default=None, help="grasp list (JSON or one id per line) if not the default")
-    b.add_argument("--mask-overrides", default=None, help="folder of hand-made masks named <image_id>.png")
-    b.add_argument("--mask-cache", default=None, help="mask cache folder (default OUT/.cache/masks)")
-    b.add_argument("--allow-partial", action="store_true", help="accept top-k rankings")
-    b.add_argument("--overwrite", action="store_true", help="rebuild an OUT made with other sources/settings")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
-    b.add_argument("--no-trials", action="store_true",
-                   help="do not write the trials config (EMG, IMU, events, key frames per trial)")
-    b.add_argument("--trial-shard-rows", type=int, default=64, help="trials per data/trials/ shard (default 64)")
     b.set_defaults(func=_build)
 
     i = sub.add_parser("inspect", help="counts, first choices, labeller agreement; --preview PNG")
@@ -74,31 +79,9 @@ def register(subparsers) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from dataset.build import BuildConfig, build_dataset, default_workers
+    from dataset.build import BuildConfig, build_dataset
 
-    config = BuildConfig(
-        sessions=args.sessions,
-        rankings=args.rankings,
-        out=args.out,
-        copies=args.copies,
-        size=args.size,
-        split=args.split,
-        val_fraction=args.val_fraction,
-        by=args.by,
-        stratify=args.stratify,
-        seed=args.seed,
-        workers=args.workers if args.workers is not None else default_workers(),
-        engine=args.engine,
-        shard_rows=args.shard_rows,
-        jpeg_quality=args.jpeg_quality,
-        taxonomy=args.taxonomy,
-        mask_cache=args.mask_cache,
-        mask_overrides=args.mask_overrides,
-        allow_partial=args.allow_partial,
-        overwrite=args.overwrite,
-        trials=not args.no_trials,
-        trial_shard_rows=args.trial_shard_rows,
-    )
+    config = dataclass_from_args(BuildConfig, args, taxonomy=args.taxonomy)
     report = build_dataset(config, progress=not args.no_progress)
     print(report.summary())
     for s in report.skipped[:20]:

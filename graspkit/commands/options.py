@@ -9,7 +9,7 @@ A subcommand whose library function takes a config dataclass adds its options wi
 
 Each field ``name`` becomes ``--name`` with ``-`` for ``_`` (``flags`` renames it); its
 default is the field's default; a field without one is a required option. Types come
-from the annotations: ``int``, ``float``, ``str``, ``X | None`` (parsed as ``X``), a
+from the annotations: ``int``, ``float``, ``str``, ``str | Path``, ``X | None`` (parsed as ``X``), a
 fixed ``tuple[X, ...]`` (``nargs``), and ``bool``: a field that defaults to False is a
 ``--name`` switch, one that defaults to True a ``--no-name`` switch (``flags`` may name it,
 e.g. ``{"progress": "--quiet"}``). Help and choices come from the ``help`` / ``choices``
@@ -27,6 +27,7 @@ import dataclasses
 import types
 import typing
 from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 
 __all__ = ["add_dataclass_arguments", "dataclass_from_args", "field_default", "option_flag"]
 
@@ -61,6 +62,8 @@ def _parse_type(annotation) -> tuple[Callable | None, int | None]:
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1 and rest[0] in (int, float, str):
             return rest[0], None
+        if set(rest) == {str, Path}:  # a path: the library takes either, the CLI passes text
+            return str, None
     if origin is tuple and args and Ellipsis not in args and len(set(args)) == 1 and args[0] in (int, float, str):
         return args[0], len(args)
     raise TypeError(f"no command-line form for a field of type {annotation!r}")

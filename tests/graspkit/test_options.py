@@ -105,3 +105,17 @@ def test_evaluate_and_predict_defaults_are_their_functions(command, func):
             assert action.default == params[action.dest].default, action.dest
             checked += 1
     assert checked >= 2
+
+
+def test_dataset_build_options_are_buildconfigs_fields_with_its_defaults():
+    from dataset.build import BuildConfig
+
+    ds = _subparser("dataset")
+    build = next(a for a in ds._actions if a.dest == "dataset_command").choices["build"]
+    assert check_defaults(build, BuildConfig) >= 18
+    args = build.parse_args(["--sessions", "s", "--rankings", "r.parquet", "--out", "o", "--no-trials",
+                             "--by", "session"])
+    from graspkit.commands.options import dataclass_from_args
+
+    cfg = dataclass_from_args(BuildConfig, args, taxonomy=args.taxonomy)
+    assert cfg == BuildConfig("s", "r.parquet", "o", trials=False, by="session")
