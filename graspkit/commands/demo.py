@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from .options import add_dataclass_arguments, dataclass_from_args
+
 
 def cmd_demo(args) -> int:
     from graspkit.demo import DemoConfig, DemoFailure, run_demo
 
     try:
-        run_demo(DemoConfig(out=args.out, objects=args.objects, quick=args.quick, seed=args.seed))
+        run_demo(dataclass_from_args(DemoConfig, args))
     except DemoFailure as exc:
         print(f"graspkit demo: FAILED: {exc}")
         return 1
@@ -24,8 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "labelling app, build the augmented dataset, train and evaluate a small model, and write "
         "an HTML report. Everything lands in --out.",
     )
-    p.add_argument("--out", default="demo_out", help="folder for everything the demo makes (default: demo_out)")
-    p.add_argument("--objects", type=int, default=24, help="number of simulated objects, at least 12 (default: 24)")
-    p.add_argument("--quick", action="store_true", help="smaller everything: under 2 minutes")
-    p.add_argument("--seed", type=int, default=0)
+    from graspkit.demo import DemoConfig
+
+    add_dataclass_arguments(p, DemoConfig, help={
+        "out": "folder for everything the demo makes (default: %(default)s)",
+        "objects": "number of simulated objects, at least 12 (default: %(default)s)",
+        "quick": "smaller everything: under 2 minutes",
+        "seed": "seed of the simulated world, devices and labellers (default: %(default)s)",
+        "labellers": "simulated labellers, at least 2 (default: %(default)s, as in Han et al.)",
+    })
     p.set_defaults(func=cmd_demo)

@@ -9,7 +9,7 @@ A subcommand whose library function takes a config dataclass adds its options wi
 
 Each field ``name`` becomes ``--name`` with ``-`` for ``_`` (``flags`` renames it); its
 default is the field's default; a field without one is a required option. Types come
-from the annotations: ``int``, ``float``, ``str``, ``str | Path``, ``X | None`` (parsed as ``X``), a
+from the annotations: ``int``, ``float``, ``str``, ``Path``, ``str | Path``, ``X | None`` (parsed as ``X``), a
 fixed ``tuple[X, ...]`` (``nargs``), and ``bool``: a field that defaults to False is a
 ``--name`` switch, one that defaults to True a ``--no-name`` switch (``flags`` may name it,
 e.g. ``{"progress": "--quiet"}``). Help and choices come from the ``help`` / ``choices``
@@ -56,6 +56,8 @@ def _parse_type(annotation) -> tuple[Callable | None, int | None]:
         return None, None
     if annotation in (int, float, str):
         return annotation, None
+    if annotation is Path:
+        return Path, None
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin in (typing.Union, types.UnionType):

@@ -119,3 +119,13 @@ def test_dataset_build_options_are_buildconfigs_fields_with_its_defaults():
 
     cfg = dataclass_from_args(BuildConfig, args, taxonomy=args.taxonomy)
     assert cfg == BuildConfig("s", "r.parquet", "o", trials=False, by="session")
+
+
+def test_demo_options_are_democonfigs_fields():
+    from graspkit.commands.options import dataclass_from_args
+    from graspkit.demo import DemoConfig
+
+    demo = _subparser("demo")
+    assert check_defaults(demo, DemoConfig) == 5
+    cfg = dataclass_from_args(DemoConfig, demo.parse_args(["--quick", "--labellers", "4"]))
+    assert cfg == DemoConfig(quick=True, labellers=4)
