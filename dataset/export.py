@@ -28,7 +28,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .atomic_files import write_atomic
+from .atomic_files import atomic_open, write_atomic
 from .folder import open_info, shard_files
 from .shards import shard_name, writer_options
 
@@ -132,28 +132,32 @@ def _write_tar_shards(samples, out: Path, split: str, max_bytes: int) -> list[Pa
     about ``max_bytes`` each; a shard appears under its name only once it is complete."""
     out.mkdir(parents=True, exist_ok=True)
     shards: list[Path] = []
-    tar, tmp, size = None, None, 0
+    tar, publish, size = None, None, 0
 
     def close():
         nonlocal tar
         if tar is not None:
             tar.close()
-            final = out / f"{split}-{len(shards):06d}.tar"
-            tmp.replace(final)
-            shards.append(final)
+            publish.__exit__(None, None, None)  # the shard appears under its name
+            shards.append(out / f"{split}-{len(shards):06d}.tar")
             tar = None
 
-    for key, members in samples:
-        need = sum(len(b) + 512 for b in members.values()) + 1024  # tar headers and padding
-        if tar is not None and size + need > max_bytes:
-            close()
-        if tar is None:
-            tmp = out / f".{split}-{len(shards):06d}.tar.tmp"
-            tar = tarfile.open(tmp, "w", format=tarfile.USTAR_FORMAT)
-            size = 1024
-        for ext, data in members.items():
-            _add_member(tar, f"{key}.{ext}", data)
-        size += need
+    try:
+        for key, members in samples:
+            need = sum(len(b) + 512 for b in members.values()) + 1024  # tar headers and padding
+            if tar is not None and size + need > max_bytes:
+                close()
+            if tar is None:
+                publish = atomic_open(out / f"{split}-{len(shards):06d}.tar", "wb", fsync=False)
+                tar = tarfile.open(fileobj=publish.__enter__(), mode="w", format=tarfile.USTAR_FORMAT)
+                size = 1024
+            for ext, data in members.items():
+                _add_member(tar, f"{key}.{ext}", data)
+            size += need
+    except BaseException as exc:
+        if tar is not None:
+            publish.__exit__(type(exc), exc, exc.__traceback__)  # removes the partial shard
+        raise
     close()
     return shards
 
