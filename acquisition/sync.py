@@ -508,7 +508,7 @@ class OnlineClock:
         self.envelope_s = 15.0
         self.envelope_window = int(self.envelope_s * rate_hz)
         self.ref_wait_ns = 0.6e9  # the longest an item waits for the ref (below the hold: 0.8 s)
-        self.ref_fit_n = 20  # items of a segment numbered before the order bounds' fit (< hold)
+        self.ref_fit_n = 39  # items of a segment numbered before the order bounds' fit (< hold)
         self._defer: deque = deque()  # (position, u, phase, t) not yet in the path
         self._brk: list[tuple[int, float, float]] = []  # (position, ref before, ref after)
         self._order: tuple[int, float] | None = None  # (c, slack) of the current segment

@@ -381,3 +381,17 @@ def test_a_congested_link_longer_than_the_hold_is_not_taken_for_a_lost_run(margi
     got = np.array(got + [oc.index_at(i) for i in range(len(got), oc.n_received)])
     right = np.array_equal(got - got[0], k)
     assert right == (margin is None)
+
+
+def test_online_imu_order_origin_survives_a_congested_start():
+    """The order bounds' origin used to be fitted on the segment's first 20 IMU packets;
+    where the link was congested in those (seed 2 at 30 ms: packets 2-4 periods late) their
+    numbering was one off, the origin with it, and every later packet was bounded one off
+    (0.8 % on index). Fitted after 39 (still before any index is final) it holds."""
+    p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.01, quantised=True,
+                     conn_interval_ms=30.0, max_per_event=8)
+    tr = simulate_myo(20, p, seed=2, t0_ns=10**12)
+    r, _, want, _true = tr.received("imu")
+    re, ce, _, _ = tr.received("emg")
+    idx, _est = _as_written(r, None, 50.0, None, (re, ce))
+    assert np.mean(idx - idx[0] == want - want[0]) >= 0.99
