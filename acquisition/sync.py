@@ -18,16 +18,14 @@ comes from time alone.
 :class:`OnlineClock` does this causally while recording, keeping the newest ``hold``
 indices provisional: a host stall followed by a burst first looks like a lost run, and is
 taken back when the next packets arrive "too early" for it. :func:`fit_stream` refits a
-whole stream offline with the same numbering; its :class:`ClockModel` is what the trial
-file stores as metadata.
+whole stream offline with the same numbering; its :class:`~dataset.clock_model.ClockModel`
+(a shared format, defined in ``dataset``) is what the trial file stores as metadata.
 """
 
 from __future__ import annotations
 
-import json
 from bisect import bisect_left, bisect_right
 from collections import deque
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -39,6 +37,7 @@ from acquisition.sync_numbering import (
     centre_hidden_runs,
     viterbi_numbering,
 )
+from dataset.clock_model import ClockModel, Gap, Segment
 
 # a receipt gap longer than this starts a new segment: longer than any host stall (up to
 # ~1 s, ending in a burst of the backlog), shorter than a reconnect
@@ -48,98 +47,6 @@ DRIFT_PRIOR_PPM = 100.0  # crystal tolerance: how far the slope may plausibly be
 # (a phantom lost run makes the items after it look early, the refit follows them, and the
 # next on-time items look late: the numbering runs away), never drift
 DRIFT_LIMIT_PPM = 3 * DRIFT_PRIOR_PPM
-
-
-@dataclass
-class Segment:
-    """One unbroken stretch: ``host_ns(index) = intercept_ns + period_ns * (index - start_index)``."""
-
-    start_index: int
-    end_index: int
-    intercept_ns: float
-    period_ns: float
-    n: int
-
-
-@dataclass
-class Gap:
-    """Items missing between two received ones (``missing`` of them after ``after_index``)."""
-
-    stream: str
-    after_index: int
-    missing: int
-    time_ns: int  # receipt time of the first item after the gap
-    kind: str = "lost"  # lost | dropped_frame | segment_break | disconnect
-
-
-@dataclass
-class ClockModel:
-    """The fitted mapping of one stream's sample indices onto the host clock.
-
-    ``offset_ns`` is the median of (raw receipt - corrected time): how late the stream
-    arrives on average (transport latency plus burst buffering). ``drift_ppm`` is how much
-    faster than nominal the device's sample clock runs as seen from the host.
-    """
-
-    stream: str
-    nominal_rate_hz: float
-    latency_ns: float = 0.0
-    segments: list[Segment] = field(default_factory=list)
-    offset_ns: float = 0.0
-    drift_ppm: float = 0.0
-    residual_median_ns: float = 0.0
-    residual_p99_ns: float = 0.0
-    residual_max_ns: float = 0.0
-    n_received: int = 0
-    n_lost: int = 0
-    n_gaps: int = 0
-    method: str = "index-vs-receipt lower-envelope fit"
-    # where the offline numbering differs from the index written online: [written, delta]
-    # change points, ``index = written + delta`` from ``written`` on (see ``index_of``)
-    renumbered: list = field(default_factory=list)
-
-    def index_of(self, written) -> np.ndarray:
-        """The offline index of items written online with index ``written``."""
-        w = np.asarray(written, dtype=np.int64)
-        if not self.renumbered:
-            return w
-        pts = np.asarray(self.renumbered, dtype=np.int64).reshape(-1, 2)
-        k = np.searchsorted(pts[:, 0], w, side="right") - 1
-        return w + np.where(k >= 0, pts[np.maximum(k, 0), 1], 0)
-
-    def time_of(self, index) -> np.ndarray:
-        """Corrected host time (ns) of item ``index`` (array or scalar)."""
-        idx = np.asarray(index, dtype=np.float64)
-        out = np.empty_like(idx)
-        if not self.segments:
-            raise ValueError(f"clock model of {self.stream} has no segments")
-        starts = np.array([s.start_index for s in self.segments])
-        which = np.clip(np.searchsorted(starts, idx, side="right") - 1, 0, len(starts) - 1)
-        for k, s in enumerate(self.segments):
-            m = which == k
-            out[m] = s.intercept_ns + s.period_ns * (idx[m] - s.start_index) - self.latency_ns
-        return out
-
-    def to_metadata(self) -> dict[str, str]:
-        """Flat string map for an MCAP metadata record (MCAP metadata values are strings)."""
-        d = asdict(self)
-        segs = d.pop("segments")
-        ren = d.pop("renumbered")
-        out = {k: (f"{v:.6g}" if isinstance(v, float) else str(v)) for k, v in d.items()}
-        out["segments"] = json.dumps(segs)
-        out["renumbered"] = json.dumps(ren)
-        return out
-
-    @classmethod
-    def from_metadata(cls, md: dict[str, str]) -> ClockModel:
-        segs = [Segment(**s) for s in json.loads(md.get("segments", "[]"))]
-        kw = {"renumbered": json.loads(md.get("renumbered", "[]"))}
-        for f in cls.__dataclass_fields__.values():
-            if f.name in ("segments", "renumbered") or f.name not in md:
-                continue
-            typ = f.type if isinstance(f.type, str) else f.type.__name__
-            kw[f.name] = int(md[f.name]) if typ == "int" else float(md[f.name]) if typ == "float" else md[f.name]
-        return cls(segments=segs, **kw)
 
 
 # -- pure fitting pieces -----------------------------------------------------------------

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .clock_model import ClockModel
 from .ids import CaptureKey
 from .schema_trials import KEY_FRAME_OFFSETS_S, TRIALS_DIR, TRIALS_SCHEMA
 from .shards import AtomicShardWriter, shard_name
@@ -78,8 +79,6 @@ def plan_trial_shards(items: list[TrialItem], splits, per_shard: int) -> list[Tr
 # reading one trial file
 # ---------------------------------------------------------------------------------------
 def _clock(md: dict, stream: str):
-    from acquisition.sync import ClockModel
-
     prefix = f"clock.{stream}."
     sub = {k[len(prefix):]: v for k, v in md.items() if k.startswith(prefix)}
     if "segments" not in sub:

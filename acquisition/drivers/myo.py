@@ -40,22 +40,13 @@ from acquisition.devices.base import (
     host_now_ns,
 )
 from acquisition.devices.numbering import lost_between
+from dataset.clock_model import Gap
 
 from . import myo_protocol as mp
 from .ringqueue import DropOldestQueue
 
 EMG_PERIOD_NS = int(1e9 * mp.EMG_SAMPLES_PER_PACKET / mp.EMG_RATE_HZ)  # 10 ms per packet
 IMU_PERIOD_NS = int(1e9 / mp.IMU_RATE_HZ)  # 20 ms
-
-
-@dataclass
-class Gap:
-    """A stretch without data: a dropped link (``disconnect``) or lost notifications."""
-
-    kind: str  # "disconnect" | "lost_emg" | "lost_imu"
-    start_ns: int
-    end_ns: int
-    lost_packets: int = 0
 
 
 def infer_lost(prev_char: int | None, char: int, elapsed_ns: int, period_ns: int = EMG_PERIOD_NS) -> int:
@@ -412,12 +403,13 @@ class MyoArmband(BiosignalSource):
                   disconnect: bool = False) -> None:
         if disconnect:
             # the disconnect gap: from the last packet before the drop to this one
-            self._record_gap(Gap("disconnect", prev_ns or self._dropped_ns, now, lost))
+            self._record_gap(Gap(f"{self.name}/emg", self._emg_seq, lost, now, "disconnect",
+                                 prev_ns or self._dropped_ns))
             self._env.clear()  # the schedule restarts with the new connection
         elif lost:
             self._stats.gaps += 1
             self._stats.extra["lost_emg"] += lost
-            self._record_gap(Gap("lost_emg", prev_ns, now, lost))
+            self._record_gap(Gap(f"{self.name}/emg", self._emg_seq, lost, now, "lost", prev_ns))
         self._emg_seq += 1 + lost
         self._prev_char, self._prev_emg_ns = index, now
         self._stats.received += 1
@@ -440,12 +432,12 @@ class MyoArmband(BiosignalSource):
             return
         lost = 0
         if self._prev_imu_ns is not None:
-            lost = max(0, round((now - self._prev_imu_ns) / IMU_PERIOD_NS) - 1)
+            lost = lost_between(now - self._prev_imu_ns, IMU_PERIOD_NS)
             if lost < 2:  # IMU has no counter: only a clear hole in time counts
                 lost = 0
         if lost and not self._after_reconnect.pop("imu", False):
             self._stats.extra["lost_imu"] += lost
-            self._record_gap(Gap("lost_imu", self._prev_imu_ns, now, lost))
+            self._record_gap(Gap(f"{self.name}/imu", self._imu_seq, lost, now, "lost", self._prev_imu_ns))
         self._after_reconnect.pop("imu", None)
         self._imu_seq += 1 + lost
         self._prev_imu_ns = now
@@ -457,9 +449,8 @@ class MyoArmband(BiosignalSource):
 
     def _record_gap(self, gap: Gap) -> None:
         self._gaps.append(gap)
-        self._events.put({"type": "device_gap", "device": self.name, "kind": gap.kind,
-                          "start_ns": gap.start_ns, "end_ns": gap.end_ns,
-                          "lost_packets": gap.lost_packets})
+        self._events.put({"type": "device_gap", "device": self.name, "stream": gap.stream, "kind": gap.kind,
+                          "start_ns": gap.start_ns, "end_ns": gap.time_ns, "lost_packets": gap.missing})
 
     # -- disconnects ------------------------------------------------------------------
     def _on_disconnect(self, _client) -> None:

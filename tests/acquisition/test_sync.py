@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from acquisition.sim.myo import MyoSimParams, simulate_myo
-from acquisition.sync import ClockModel, OnlineClock, fit_stream, flash_offset_ns, frame_drops
+from acquisition.sync import OnlineClock, fit_stream, flash_offset_ns, frame_drops
+from dataset.clock_model import ClockModel
 
 
 def _received(tr):
@@ -395,3 +396,24 @@ def test_online_imu_order_origin_survives_a_congested_start():
     re, ce, _, _ = tr.received("emg")
     idx, _est = _as_written(r, None, 50.0, None, (re, ce))
     assert np.mean(idx - idx[0] == want - want[0]) >= 0.99
+
+
+@pytest.mark.parametrize("at", [0.8, 0.93])
+def test_offline_renumbering_does_not_inherit_a_shifted_online_numbering(at):
+    """The offline refit starts from the numbering written online. Where that was shifted
+    by a phantom run for the last part of the trial (what a stall used to cause), the line
+    fitted on it follows the shift (its slope pinned at the drift limit) and renumbering
+    under that line kept it. Lines fitted on the first or last fifth alone, the cheapest
+    path kept, re-derive the numbering from the whole trial."""
+    from acquisition.sync import renumber
+
+    p = MyoSimParams(offset_ms=37, drift_ppm=-100, jitter_ms=2, loss=0.015, loss_run=0.0, quantised=True,
+                     conn_interval_ms=15.0, loss_burst=0.001, stall_every_s=5.0, stall_s=(0.1, 1.0),
+                     **STRESS["pareto_tail"])
+    tr = simulate_myo(60, p, seed=0, t0_ns=10**12)
+    r, ch, want, _true = tr.received("emg")
+    w = want - want[0]
+    bad = w.copy()
+    bad[int(at * w.size):] += 8
+    idx = renumber(r, bad, np.zeros(r.size, dtype=np.int64), 100.0, ch, 4)
+    assert np.mean(idx - idx[0] == w) >= 0.99

@@ -99,7 +99,7 @@ def test_lost_notifications_are_counted_and_sequence_kept(band_and_dev):
     nums = _packet_numbers(packets, dev)
     assert not drops & set(nums) and {9, 12, 24, 26, 39, 43} <= set(nums)
     _assert_seq_follows(packets, nums)
-    lost = [g.lost_packets % 4 for g in band.gaps() if g.kind == "lost_emg"]
+    lost = [g.missing % 4 for g in band.gaps() if g.kind == "lost" and g.stream.endswith("/emg")]
     assert [n for n in lost if n] == [2, 1, 3]
     assert band.stats().extra["lost_emg"] % 4 == 6 % 4
     events = [e for e in band.events() if e["type"] == "device_gap"]
@@ -135,7 +135,7 @@ def test_reconnects_after_a_drop_and_records_the_gap(band_and_dev):
     assert dev.connections == 2
     assert dev.commands == SETUP + SETUP  # modes set again: the armband forgot them
     gap = [g for g in band.gaps() if g.kind == "disconnect"]
-    assert len(gap) == 1 and (gap[0].end_ns - gap[0].start_ns) / 1e9 >= 0.4
+    assert len(gap) == 1 and (gap[0].time_ns - gap[0].start_ns) / 1e9 >= 0.4
     packets = before + after
     nums = _packet_numbers(packets, dev)
     jumps = [b - a for a, b in zip(nums, nums[1:], strict=False)]
@@ -143,7 +143,7 @@ def test_reconnects_after_a_drop_and_records_the_gap(band_and_dev):
     missed = jumps[at] - 1
     assert missed >= 30  # the armband kept sampling for ~0.4 s nobody heard
     seq_jump = packets[at + 1].seq - packets[at].seq - 1
-    assert gap[0].lost_packets == seq_jump
+    assert gap[0].missing == seq_jump
     assert seq_jump % 4 == missed % 4 and seq_jump >= 30
     assert band.stats().disconnects == 1
     kinds = [e["type"] for e in band.events()]
@@ -275,7 +275,7 @@ def test_replay_losses_and_bursts_are_counted_exactly():
     script = [(n * P + (n * 7919 % 13) * P // 10, n) for n in range(80) if n not in lost]  # ±1 period jitter
     band, got, dev = _replay(script)
     assert [p.seq for p in got] == [n for _t, n in script]
-    assert [g.lost_packets for g in band.gaps() if g.kind == "lost_emg"] == [2, 1, 9, 4]
+    assert [g.missing for g in band.gaps() if g.kind == "lost" and g.stream.endswith("/emg")] == [2, 1, 9, 4]
     assert band.stats().extra["lost_emg"] == len(lost) and band.stats().extra.get("stalls", 0) == 0
 
 
