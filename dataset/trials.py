@@ -28,11 +28,11 @@ from .clock_model import ClockModel
 from .ids import CaptureKey
 from .schema_trials import KEY_FRAME_OFFSETS_S, TRIALS_DIR, TRIALS_SCHEMA
 from .shards import AtomicShardWriter, shard_name
+from .trial_files import EVENTS
 
 TRIAL_ROW_GROUP = 8  # a row is ~0.2-1 MB (key frames): small row groups stream
 EMG_SAMPLES_PER_PACKET = 2
 EMG_SAMPLE_RATE_HZ = 200.0
-EVENTS_TOPIC = "/events"
 
 
 class TrialReadError(ValueError):
@@ -223,11 +223,11 @@ def read_trial(item: TrialItem, *, key_offsets=KEY_FRAME_OFFSETS_S, jpeg_quality
         events, emg_seq, emg_val, imu_seq, imu_val = [], [], [], [], []
         frame_seq: dict[str, list] = {t: [] for t in image_topics}
         first_log = None
-        want = [EVENTS_TOPIC] + [t for t in (emg_topic, imu_topic) if t]
+        want = [EVENTS] + [t for t in (emg_topic, imu_topic) if t]
         for _s, ch, msg in reader.iter_messages(topics=want):
             first_log = msg.log_time if first_log is None else min(first_log, msg.log_time)
             d = json.loads(msg.data)
-            if ch.topic == EVENTS_TOPIC:
+            if ch.topic == EVENTS:
                 events.append((msg.log_time, d))
             elif ch.topic == emg_topic:
                 emg_seq.append(int(d["seq"]))

@@ -36,7 +36,7 @@ from .session_file import (
     write_json_atomic,
 )
 from .status_line import _status
-from .trial_writer import _finish, _Trial
+from .trial_writer import _finish, _Trial, device_records, trial_gaps
 
 
 class _Call:
@@ -301,7 +301,7 @@ def record_trial(devices: DeviceSet, out_root: str | Path, session_id: str, obje
         result = _finish(w, st, devices, key, path, status, reason, started, anchor)
         result.queue_drops = {n: d.stats().dropped_queue_full - drop0.get(n, 0) for n, d in devices}
     except OSError as exc:
-        return _disk_failure(exc, w, devices, key, path, reserve, session_dir, session_id, started, rs)
+        return _disk_failure(exc, w, devices, key, path, reserve, session_dir, session_id, started, rs, st)
     finally:
         if progress:
             sys.stderr.write("\n")
@@ -324,10 +324,12 @@ def trial_topics(devices: DeviceSet) -> list[tuple[str, str]]:
 
 def _disk_failure(exc: OSError, w: mio.TrialWriter, devices: DeviceSet, key: CaptureKey, path: Path,
                   reserve: Path | None, session_dir: Path, session_id: str, started: float,
-                  rs: RecorderSettings) -> TrialResult:
+                  rs: RecorderSettings, st: _Trial | None = None) -> TrialResult:
     """The disk filled (or another write error): free the reserve, then repair the file in
     place (cut after its last complete chunk, append the summary: never a second copy) and
-    list the trial in ``session.json`` with status ``disk_full`` and the seconds kept."""
+    list the trial in ``session.json`` with status ``disk_full`` and the seconds kept. The
+    devices' records (info, stats, clock models) are appended as a finished file has them,
+    so the later stages read a repaired trial like any other."""
     from acquisition.recover import repair_in_place, scan
 
     w.abandon()
@@ -351,10 +353,20 @@ def _disk_failure(exc: OSError, w: mio.TrialWriter, devices: DeviceSet, key: Cap
         reason = f"{what}: {kept_s:.1f} s of the trial kept, the last {lost_s:.1f} s lost"
         topics = {cid: ch.topic for cid, ch in sc.channels.items()}
         kept = {f"count{topics[c].replace('/', '.')}": n for c, n in sc.counts.items() if c in topics}
+        records: dict[str, dict] = {}
+        gaps: dict[str, int] = {}
+        if st is not None:
+            try:
+                records = device_records(st, devices)[0]
+                gaps = trial_gaps(st, status)
+            except Exception as mexc:  # noqa: BLE001 - the file comes first; say what is missing
+                reason += f" (device records left out: {mexc})"
+        metadata = {name: {str(k): str(v) for k, v in info.items()} for name, info in records.items()}
+        metadata["trial_summary"] = {"status": status, "reason": reason, "duration_s": f"{duration:.3f}",
+                                     "kept_s": f"{kept_s:.3f}", **kept,
+                                     **{f"gaps.{k}": str(v) for k, v in gaps.items()}}
         rep = repair_in_place(path, sc=sc, extra_events=[{"type": "error", "detail": f"{reason}: recording stopped"}],
-                              extra_metadata={"trial_summary": {"status": status, "reason": reason,
-                                                                "duration_s": f"{duration:.3f}",
-                                                                "kept_s": f"{kept_s:.3f}", **kept}})
+                              extra_metadata=metadata)
         counts = rep.counts
         note = (f"the file was repaired in place and keeps {kept_s:.1f} s of the trial ({rep.messages} messages "
                 f"in {rep.chunks} complete chunks; the last {lost_s:.1f} s before the failure were lost)")

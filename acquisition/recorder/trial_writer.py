@@ -232,14 +232,16 @@ def trial_gaps(st: _Trial, status: str) -> dict[str, int]:
     return gaps
 
 
-def _finish(w: mio.TrialWriter, st: _Trial, devices: DeviceSet, key: CaptureKey, path: Path, status: str,
-            reason: str, started: float, anchor: mio.ClockAnchor) -> TrialResult:
+def device_records(st: _Trial, devices: DeviceSet) -> tuple[dict[str, dict], dict[str, dict[str, str]]]:
+    """Each device's metadata record (its info, latency source, stats, ``clock.<stream>.*``
+    models, cameras' first device frame number) and the clock models by stream: what a
+    finished trial file stores, and what a disk-full repair appends as well."""
     clocks: dict[str, dict[str, str]] = {}
     for s in st.streams:
         if s.clock.n_received:
             model, _idx = s.clock.final_model()
             clocks[s.name] = model.to_metadata()
-    gaps = trial_gaps(st, status)
+    records: dict[str, dict] = {}
     for name, dev in devices:
         info = dict(dev.info())
         info.update(latency_metadata(st.cfg.devices.get(name)))  # measured or default
@@ -254,6 +256,15 @@ def _finish(w: mio.TrialWriter, st: _Trial, devices: DeviceSet, key: CaptureKey,
         for cam in st.cams:  # file index + this = the camera's own frame number
             if cam.name == name and cam.first_seq is not None:
                 info[f"stream.{cam.stream.name}.first_device_seq"] = cam.first_seq
+        records[name] = info
+    return records, clocks
+
+
+def _finish(w: mio.TrialWriter, st: _Trial, devices: DeviceSet, key: CaptureKey, path: Path, status: str,
+            reason: str, started: float, anchor: mio.ClockAnchor) -> TrialResult:
+    records, clocks = device_records(st, devices)
+    gaps = trial_gaps(st, status)
+    for name, info in records.items():
         w.metadata(name, info)
     counts = {t: c for t, c in w.counts.items()}
     duration = time.time() - started

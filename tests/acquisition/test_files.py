@@ -28,7 +28,7 @@ from acquisition.inspect import inspect_path
 from acquisition.recorder import RecordingError, record_trial
 from acquisition.recorder.session_file import write_json_atomic
 from acquisition.recover import recover, repair_in_place, scan
-from dataset.trial_files import read_stills
+from dataset.trial_files import read_stills, trial_key
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED_MCAP = ROOT.parent / "shared" / "data" / "mcap"
@@ -177,6 +177,14 @@ def test_disk_full_on_a_real_filesystem(tmp_path, make_config):
         span_s = (summary.statistics.message_end_time - summary.statistics.message_start_time) / 1e9
         assert abs(span_s - float(kept.group(1))) < 0.06
         assert meta["trial_summary"]["status"] == "disk_full" and "trial" in meta
+        # the devices' records as a finished file has them: info, stats, clock models
+        assert {"eye", "hand", "myo"} <= set(meta)
+        assert "clock.myo/emg.segments" in meta["myo"] and "clock.eye/image.segments" in meta["eye"]
+        assert "gaps.myo/emg.lost_packets" in meta["trial_summary"]
+        from dataset.trials import TrialItem, read_trial
+
+        row = read_trial(TrialItem(str(path), trial_key(path), "train", (), ()))
+        assert row["status"] == "disk_full" and sum(row["emg_valid"]) > 50 and row["emg_rate_hz"] == 200.0
         # what the later stages read: inspect, stills
         info = inspect_path(path)["files"][0]
         assert info["indexed"] and not info["notes"], info["notes"]
