@@ -112,6 +112,34 @@ def lower_envelope_intercept(index: np.ndarray, t_ns: np.ndarray, period_ns: flo
     return float(np.partition(r, k)[k]) if k else float(r.min())
 
 
+def plausible_items(index: np.ndarray, t_ns: np.ndarray, period_ns: float, window: int = 16,
+                    span_s: float = 30.0, tol_periods: float = 2.0) -> np.ndarray:
+    """Items whose numbering the line may be fitted on: not earlier than the local lower
+    envelope of their neighbours by more than ``tol_periods``.
+
+    No packet arrives before it was sampled, so an item far earlier than the earliest
+    receipts around it (the median over ``span_s`` seconds of each ``window`` items'
+    minimum: a majority, which a stall or congestion does not move down; the crystal moves
+    it by at most 300 ppm x 15 s = 4.5 ms inside that span) is numbered too high: a
+    phantom lost run the numbering being refitted claimed. Fitted on, such items drag the
+    envelope (and the whole-trial slope) onto the wrong numbering, and the renumbering
+    follows it instead of correcting it."""
+    x = np.asarray(index, dtype=np.float64)
+    y = np.asarray(t_ns, dtype=np.float64)
+    n_win = x.size // window
+    if n_win < 8:
+        return np.ones(x.size, dtype=bool)
+    r = y - period_ns * (x - x[0])
+    mins = r[: n_win * window].reshape(n_win, window).min(axis=1)
+    h = max(int(span_s * 1e9 / period_ns / window) // 2, 1)
+    span = 2 * h + 1
+    pad = np.concatenate([np.full(h, np.nan), mins, np.full(h, np.nan)])
+    floor = np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, span), axis=1)
+    per_item = floor[np.minimum(np.arange(x.size) // window, n_win - 1)]
+    ok = r >= per_item - tol_periods * period_ns
+    return ok if ok.sum() >= max(2, x.size // 2) else np.ones(x.size, dtype=bool)
+
+
 def online_indices(t_ns, rate_hz: float, phase=None, modulus: int | None = None,
                    max_gap_ns: float = DEFAULT_MAX_GAP_S * 1e9,
                    costs: NumberingCosts = DEFAULT_COSTS) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +217,10 @@ def renumber(t_ns, index, seg, rate_hz: float, phase=None, modulus: int | None =
 
     Per segment: fit the schedule (lower envelope) on the current numbering, number every
     item afresh as the cheapest path under it (:func:`viterbi_numbering`: phase, lateness
-    and loss costs, with the whole trial as look-ahead), refit, renumber. The first item
+    and loss costs, with the whole trial as look-ahead), refit, renumber. The schedule is
+    fitted on the :func:`plausible_items` only, and the first round also tries schedules
+    fitted on the first and on the last fifth alone, keeping the cheapest path, so a
+    stretch of the starting numbering shifted by a phantom run is not inherited. The first item
     of each segment keeps its index (the origin); ``phase`` is relative to the first item's.    The first item's own place on the line is chosen like the others' (``free_start``):
     it may have been late itself.
     """
@@ -211,11 +242,29 @@ def renumber(t_ns, index, seg, rate_hz: float, phase=None, modulus: int | None =
         bounds, origin = None, int(idx[m[0]])
         for r in range(rounds + (ref is not None)):
             x = idx[m].astype(np.float64)
-            b = blended_slope(x, y, period)
-            a = lower_envelope_intercept(x, y, b, int(x[0]))
-            u = (y - a) / b + x[0]
-            new = viterbi_numbering(u, int(idx[m[0]]), None if rel is None else rel[m], modulus,
-                                    costs.max_late_s * rate_hz, costs, y, free_start=True, bounds=bounds)
+            ok = plausible_items(x, y, period)
+            # the first round also tries lines fitted on the first and on the last fifth
+            # alone (a run of misnumbered items elsewhere cannot drag those) and keeps the
+            # cheapest path: the starting numbering's mistakes are not inherited. With a
+            # ``ref`` the other stream's arrival order re-derives the numbering instead
+            # (cheapest-line choice before the bounds: all combined IMU 99.73 -> 99.08 %)
+            fits = [ok]
+            if r == 0 and m.size >= 400 and ref is None:
+                q = np.arange(m.size)
+                fits += [ok & (q < m.size // 5), ok & (q >= m.size - m.size // 5)]
+            best = None
+            for f in fits:
+                if f.sum() < 2:
+                    continue
+                b = blended_slope(x[f], y[f], period)
+                a = lower_envelope_intercept(x[f], y[f], b, int(x[0]))
+                u = (y - a) / b + x[0]
+                cand, cost = viterbi_numbering(u, int(idx[m[0]]), None if rel is None else rel[m], modulus,
+                                               costs.max_late_s * rate_hz, costs, y, free_start=True,
+                                               bounds=bounds, with_cost=True)
+                if best is None or cost < best[1]:
+                    best = (cand, cost)
+            new = best[0]
             if ref is not None and r == 0:
                 c, slack = order_fit(new, before[m], after[m], ref[2])
                 if np.isfinite(slack):

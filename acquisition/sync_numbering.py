@@ -130,7 +130,7 @@ def step_layer(prev_idx: np.ndarray, prev_cost: np.ndarray, u: float, phase: int
 
 def viterbi_numbering(u: np.ndarray, first_index: int, phase=None, modulus: int | None = None,
                       max_late: float = 220.0, c: NumberingCosts = DEFAULT_COSTS,
-                      t_ns=None, free_start: bool = False, bounds=None) -> np.ndarray:
+                      t_ns=None, free_start: bool = False, bounds=None, with_cost: bool = False):
     """Cheapest index path of one segment (first packet at ``first_index``), given every
     packet's line position ``u`` (and phase, relative to the first packet's) and receipt
     time ``t_ns`` (for the deliveries; without it every packet is one).
@@ -141,7 +141,8 @@ def viterbi_numbering(u: np.ndarray, first_index: int, phase=None, modulus: int 
     first packet is at ``first_index`` (by a multiple of ``modulus``, so phases hold).
 
     ``bounds``: ``(lo, hi)`` arrays of every packet's order bounds (NaN: none), in the
-    indices of ``u``; with ``free_start`` they place the path, which is then not shifted."""
+    indices of ``u``; with ``free_start`` they place the path, which is then not shifted.
+    ``with_cost``: return ``(path, its cost)``."""
     n = len(u)
     out = np.empty(n, dtype=np.int64)
     if n == 0:
@@ -164,12 +165,15 @@ def viterbi_numbering(u: np.ndarray, first_index: int, phase=None, modulus: int 
                                     modulus, max_late, c, float(u[k - 1]) if closes[k - 1] else None,
                                     None if bounds is None else (float(bounds[0][k]), float(bounds[1][k])))
         layers.append((idx, par))
-    s = int(np.argmin(cost + late_cost(float(u[-1]) - idx, c)))
+    total = cost + late_cost(float(u[-1]) - idx, c)
+    s = int(np.argmin(total))
+    best = float(total[s])
     for k in range(n - 1, -1, -1):
         li, lp = layers[k]
         out[k] = li[s]
         s = int(lp[s])
-    return out if bounds is not None and free_start else out - (out[0] - first_index)
+    out = out if bounds is not None and free_start else out - (out[0] - first_index)
+    return (out, best) if with_cost else out
 
 
 class FixedLagNumbering:
