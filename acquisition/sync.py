@@ -100,6 +100,60 @@ def blended_slope(index: np.ndarray, t_ns: np.ndarray, nominal_period_ns: float,
     return float(nominal_period_ns + np.clip(w * db, -lim, lim))
 
 
+def lattice_slope(index: np.ndarray, t_ns: np.ndarray, nominal_period_ns: float, window_s: float = 1.0,
+                  step_ns: float = 1.5e6, prior_ppm: float = DRIFT_PRIOR_PPM) -> float | None:
+    """Slope from the steps of a connection-event grid's staircase, or None (no steps).
+
+    On a BLE connection-event grid a packet waits for the next event, and the sample times
+    fall on a lattice of the grid (EMG every 10 ms on 15 ms events: waits in steps of
+    5 ms), so the earliest receipts follow the *grid* (the host's clock: flat against the
+    nominal period, whatever the crystal's drift) and step by a lattice step whenever the
+    drift carries a sample past an event. Between steps the receipts carry nothing about
+    the drift; at a step the earliest wait is zero: the samples' own line touches the
+    staircase there, on its lower side (before a step up, after a step down). Two or more
+    such corners give the line; one gives a point of it and bounds its slope (the line
+    stays within one step below the staircase everywhere): the middle of those bounds.
+
+    The staircase is each ``window_s`` window's 4th-earliest residual against the nominal
+    period, as a running median of five windows (a stall's backlog or a latency tail moves
+    one or two windows, never five); a step is a change of more than ``step_ns``, all
+    steps the same way."""
+    x = np.asarray(index, dtype=np.float64)
+    y = np.asarray(t_ns, dtype=np.float64)
+    window = max(int(window_s * 1e9 / nominal_period_ns), 8)
+    n_win = x.size // window
+    if n_win < 10:
+        return None
+    r = y - nominal_period_ns * x
+    rr = r[: n_win * window].reshape(n_win, window)
+    kk = min(3, window // 8)
+    j = np.argpartition(rr, kk, axis=1)[:, kk]
+    px, pr = x[: n_win * window].reshape(n_win, window)[np.arange(n_win), j], rr[np.arange(n_win), j]
+    pad = np.concatenate([np.full(2, pr[0]), pr, np.full(2, pr[-1])])
+    level = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5), axis=1)
+    d = np.diff(level)
+    big = np.flatnonzero(np.abs(d) > step_ns)
+    if big.size == 0:
+        return None
+    # one step may spread over two neighbouring windows: keep the first of each run
+    big = big[np.concatenate([[True], np.diff(big) > 1])]
+    up = d[big] > 0
+    if not (up.all() or (~up).all()):
+        return None  # steps both ways: not a drifting lattice
+    corners = big if up[0] else big + 1  # the step's lower side
+    cx, cr = px[corners], level[corners]
+    lim = nominal_period_ns * prior_ppm * 1e-6
+    if corners.size >= 2:
+        db = float(np.polyfit(cx, cr, 1)[0])
+    else:
+        step = float(abs(d[big[0]]))
+        span = min(cx[0] - px[0], px[-1] - cx[0])
+        if span <= 0:
+            return None
+        db = (1.0 if up[0] else -1.0) * min(step / span, lim) / 2
+    return float(nominal_period_ns + np.clip(db, -3 * lim, 3 * lim))
+
+
 def lower_envelope_intercept(index: np.ndarray, t_ns: np.ndarray, period_ns: float,
                              start_index: int) -> float:
     """Intercept putting the line on the earliest receipts (receipt >= sample + latency).
@@ -297,7 +351,9 @@ def fit_segments(index: np.ndarray, t_ns: np.ndarray, seg: np.ndarray,
     for s in np.unique(seg):
         m = seg == s
         x, y = np.asarray(index)[m], np.asarray(t_ns, dtype=np.float64)[m]
-        b = blended_slope(x, y, period_ns)
+        b = lattice_slope(x, y, period_ns)
+        if b is None:
+            b = blended_slope(x, y, period_ns)
         a = lower_envelope_intercept(x, y, b, int(x[0]))
         out.append(Segment(int(x[0]), int(x[-1]), a, b, int(m.sum())))
     return out

@@ -417,3 +417,23 @@ def test_offline_renumbering_does_not_inherit_a_shifted_online_numbering(at):
     bad[int(at * w.size):] += 8
     idx = renumber(r, bad, np.zeros(r.size, dtype=np.int64), 100.0, ch, 4)
     assert np.mean(idx - idx[0] == w) >= 0.99
+
+
+def test_the_stored_line_follows_the_crystal_not_the_connection_event_grid():
+    """At 30 ms connection events the earliest EMG receipts follow the grid (the host's
+    clock) and step by 10 ms where the crystal's drift carries a sample past an event;
+    a fit through them took the grid's slope and put the step into the corrected times
+    (p99 5.5 ms on this trace). The staircase's corners give the crystal's line."""
+    from acquisition.sync import lattice_slope
+
+    p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.01, quantised=True,
+                     conn_interval_ms=30.0, max_per_event=8)
+    tr = simulate_myo(60, p, seed=6, t0_ns=10**12)
+    r, ch, want, true = tr.received("emg")
+    m, idx, _g = fit_stream("emg", r, 100.0, phase=ch, modulus=4, latency_ns=37e6)
+    assert np.array_equal(idx - idx[0], want - want[0])
+    err = m.time_of(idx) - true
+    assert np.percentile(np.abs(err - np.median(err)), 99) < 2e6
+    # no grid, no staircase: the slope is left to the envelope fit
+    t = (10**12 + np.arange(3000) * 10e6 * (1 - 50e-6) + np.abs(np.random.default_rng(0).normal(0, 2e6, 3000)))
+    assert lattice_slope(np.arange(3000), t, 10e6) is None
