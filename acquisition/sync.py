@@ -116,8 +116,8 @@ def lattice_slope(index: np.ndarray, t_ns: np.ndarray, nominal_period_ns: float,
 
     The staircase is each ``window_s`` window's 4th-earliest residual against the nominal
     period, as a running median of five windows (a stall's backlog or a latency tail moves
-    one or two windows, never five); a step is a change of more than ``step_ns``, all
-    steps the same way."""
+    one or two windows, never five); a step is a change of more than ``step_ns`` that
+    holds for three windows on either side, all steps the same way."""
     x = np.asarray(index, dtype=np.float64)
     y = np.asarray(t_ns, dtype=np.float64)
     window = max(int(window_s * 1e9 / nominal_period_ns), 8)
@@ -129,8 +129,9 @@ def lattice_slope(index: np.ndarray, t_ns: np.ndarray, nominal_period_ns: float,
     kk = min(3, window // 8)
     j = np.argpartition(rr, kk, axis=1)[:, kk]
     px, pr = x[: n_win * window].reshape(n_win, window)[np.arange(n_win), j], rr[np.arange(n_win), j]
-    pad = np.concatenate([np.full(2, pr[0]), pr, np.full(2, pr[-1])])
-    level = np.median(np.lib.stride_tricks.sliding_window_view(pad, 5), axis=1)
+    # the running median where all five windows exist (an edge window alone is no step)
+    level = np.median(np.lib.stride_tricks.sliding_window_view(pr, 5), axis=1)
+    lx = px[2:-2]
     d = np.diff(level)
     big = np.flatnonzero(np.abs(d) > step_ns)
     if big.size == 0:
@@ -140,8 +141,14 @@ def lattice_slope(index: np.ndarray, t_ns: np.ndarray, nominal_period_ns: float,
     up = d[big] > 0
     if not (up.all() or (~up).all()):
         return None  # steps both ways: not a drifting lattice
+    # a step holds: three windows on either side still differ by most of it
+    for i, u in zip(big, up, strict=True):
+        before, after = level[max(i - 2, 0):i + 1], level[i + 1:i + 4]
+        held = (after.min() - before.max()) if u else (before.min() - after.max())
+        if after.size < 2 or held < 0.5 * step_ns:
+            return None
     corners = big if up[0] else big + 1  # the step's lower side
-    cx, cr = px[corners], level[corners]
+    cx, cr = lx[corners], level[corners]
     lim = nominal_period_ns * prior_ppm * 1e-6
     if corners.size >= 2:
         db = float(np.polyfit(cx, cr, 1)[0])

@@ -437,3 +437,17 @@ def test_the_stored_line_follows_the_crystal_not_the_connection_event_grid():
     # no grid, no staircase: the slope is left to the envelope fit
     t = (10**12 + np.arange(3000) * 10e6 * (1 - 50e-6) + np.abs(np.random.default_rng(0).normal(0, 2e6, 3000)))
     assert lattice_slope(np.arange(3000), t, 10e6) is None
+
+
+def test_no_staircase_is_read_into_stalls_without_a_grid():
+    """Host stalls without connection events: the earliest receipts drift smoothly, and a
+    last window inside a backlog is no lattice step (seed 5: 2.97 ms p99 when it was)."""
+    from acquisition.sync import lattice_slope
+
+    p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.01, stall_every_s=5.0, stall_s=(0.1, 1.0))
+    tr = simulate_myo(60, p, seed=5, t0_ns=10**12)
+    r, ch, want, true = tr.received("emg")
+    m, idx, _g = fit_stream("emg", r, 100.0, phase=ch, modulus=4, latency_ns=37e6)
+    assert lattice_slope(idx, r, 10e6) is None
+    err = m.time_of(idx) - true
+    assert np.percentile(np.abs(err - np.median(err)), 99) < 0.5e6
