@@ -11,8 +11,8 @@ from mcap.reader import make_reader
 
 from acquisition.recorder import RecordingError, record_session, record_trial
 from acquisition.sim.myo import MyoSimParams
+from dataset.clock_model import ClockModel
 from dataset.trial_files import read_stills
-from acquisition.sync import ClockModel
 
 TOPICS = {"/eye/image": ("foxglove.CompressedImage", "protobuf"),
           "/eye/still": ("foxglove.CompressedImage", "protobuf"),
