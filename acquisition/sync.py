@@ -29,6 +29,7 @@ from collections import deque
 
 import numpy as np
 
+from acquisition.devices.numbering import lost_between
 from acquisition.sync_numbering import (
     DEFAULT_COSTS,
     FixedLagNumbering,
@@ -427,7 +428,8 @@ def fit_stream(stream: str, t_ns, rate_hz: float, phase=None, modulus: int | Non
 
 def frame_drops(t_ns, rate_hz: float, seq=None, stream: str = "camera") -> list[Gap]:
     """Dropped camera frames: from the frame counter where there is one, else from time
-    (an interval of about k periods means k-1 frames missing)."""
+    through the one estimator, :func:`acquisition.devices.numbering.lost_between` (an
+    interval of about k periods means k-1 frames missing)."""
     t = np.asarray(t_ns, dtype=np.int64)
     if t.size < 2:
         return []
@@ -435,10 +437,8 @@ def frame_drops(t_ns, rate_hz: float, seq=None, stream: str = "camera") -> list[
         s = np.asarray(seq, dtype=np.int64)
         return [Gap(stream, int(s[i]), int(s[i + 1] - s[i] - 1), int(t[i + 1]), "dropped_frame")
                 for i in np.flatnonzero(np.diff(s) > 1)]
-    period = 1e9 / rate_hz
-    k = np.rint(np.diff(t) / period).astype(np.int64)
-    return [Gap(stream, int(i), int(k[i] - 1), int(t[i + 1]), "dropped_frame")
-            for i in np.flatnonzero(k > 1)]
+    lost = [lost_between(float(d), 1e9 / rate_hz) for d in np.diff(t)]
+    return [Gap(stream, i, n, int(t[i + 1]), "dropped_frame", int(t[i])) for i, n in enumerate(lost) if n]
 
 
 def flash_offset_ns(frame_times_ns, brightness, event_ns: float, window_ns: float = 1e9) -> float | None:
