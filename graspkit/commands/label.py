@@ -33,8 +33,14 @@ def register(subparsers) -> None:
     sp.add_argument("--taxonomy", type=Path, help="grasp list (JSON or one id per line); default: the 5 grasps")
     _password_options(sp, "set the admin page password (default: generated once, written to "
                           "<instance>/admin-password.txt, mode 600)")
-    sp.add_argument("--repeat-fraction", type=float, default=None, help="share of photos repeated (0.05)")
-    sp.add_argument("--undo-window", type=float, default=None, help="seconds an undo stays possible (30)")
+    from labelling_app.store import StudySettings
+
+    from .options import field_default
+
+    sp.add_argument("--repeat-fraction", type=float, default=None,
+                    help=f"share of photos repeated ({field_default(StudySettings, 'repeat_fraction'):g})")
+    sp.add_argument("--undo-window", type=float, default=None,
+                    help=f"seconds an undo stays possible ({field_default(StudySettings, 'undo_window_s'):g})")
     sp.set_defaults(func=_init)
 
     sp = sub.add_parser("add-labeller", help="add a labeller and print their personal sign-in link")

@@ -129,3 +129,23 @@ def test_demo_options_are_democonfigs_fields():
     assert check_defaults(demo, DemoConfig) == 5
     cfg = dataclass_from_args(DemoConfig, demo.parse_args(["--quick", "--labellers", "4"]))
     assert cfg == DemoConfig(quick=True, labellers=4)
+
+
+def test_label_options_follow_the_library():
+    """`label serve` defaults are serve()'s keyword defaults; `label init` shows StudySettings'."""
+    import inspect
+
+    from labelling_app.server import serve
+    from labelling_app.store import StudySettings
+
+    label = next(a for a in _subparser("label")._actions if a.dest == "label_command")
+    params = inspect.signature(serve).parameters
+    serve_p = label.choices["serve"]
+    checked = [a.dest for a in serve_p._actions if a.dest in ("host", "port", "threads")]
+    for action in serve_p._actions:
+        if action.dest in checked:
+            assert action.default == params[action.dest].default, action.dest
+    assert sorted(checked) == ["host", "port", "threads"]
+    init_help = label.choices["init"].format_help()
+    assert f"({StudySettings().repeat_fraction:g})" in init_help
+    assert f"({StudySettings().undo_window_s:g})" in init_help
