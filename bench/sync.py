@@ -11,8 +11,12 @@ reported / truly lost. Goals: p99 < 2 ms, >= 99.9 % on the true index, lost with
 their true index, in expectation (:mod:`acquisition.sim.oracle`: inside a delivery --
 receipts less than 0.25 ms apart, e.g. a stall's backlog -- where a lost run sits is not
 seen in time, except EMG runs of a length not divisible by 4, which the phase pins; the
-bound is given the truth about everything else). A row whose oracle is below 99.9 %
-cannot meet the index goal by any method working from that stream's receipts.
+bound is given the truth about everything else). For the IMU on a connection-event grid
+(the quantised scenarios) it is the smaller of that and the swap test's bound
+(:func:`acquisition.sim.oracle.imu_swap_bound`: an isolated lost IMU packet moved by a
+slot, the same draws otherwise, that gives the host the same receipts on both streams
+cannot be placed by any method). A row whose oracle is below 99.9 % cannot meet the index
+goal by any method working from those receipts.
 
     .venv/bin/python bench/sync.py [--seconds 60] [--seeds 2] [--only NAME]
 """
@@ -26,7 +30,7 @@ from dataclasses import replace
 import numpy as np
 
 from acquisition.sim.myo import MyoSimParams, simulate_myo
-from acquisition.sim.oracle import unidentifiable
+from acquisition.sim.oracle import imu_swap_ties, swap_unidentifiable, unidentifiable
 from acquisition.sync import OnlineClock, fit_stream
 
 BASE = MyoSimParams(offset_ms=37.0, drift_ppm=50.0, jitter_ms=2.0, loss=0.01)
@@ -105,11 +109,13 @@ def run(p: MyoSimParams, seconds: float, seeds: int) -> dict:
     emg_fit = {}  # seed -> (receipts, offline index) of the EMG: the IMU's order reference
     for stream, rate, mod in (("emg", 100.0, 4), ("imu", 50.0, None)):
         rows = {"online": [], "offline": []}
-        wrong, n_all = 0.0, 0
+        wrong, swap_wrong, n_all = 0.0, 0.0, 0
         for seed in range(seeds):
             tr = simulate_myo(seconds, p, seed=seed, t0_ns=10**12)
             r, ch, want, true = tr.received(stream)
             wrong += unidentifiable(want, r, mod)
+            if stream == "imu" and p.quantised:  # two simulations per isolated loss: grids only
+                swap_wrong += swap_unidentifiable(imu_swap_ties(seconds, p, seed, 10**12, trace=tr))
             n_all += want.size
             lost_true = int(want[-1] - want[0] + 1 - want.size)
             if stream == "emg":
@@ -130,7 +136,7 @@ def run(p: MyoSimParams, seconds: float, seeds: int) -> dict:
                                 99) / 1e6
             on_idx = np.mean(np.concatenate([x[0] - x[0][0] == x[3] - x[3][0] for x in v]))
             out[(stream, k)] = (p99, on_idx, cat[2], cat[5])
-        out[(stream, "oracle")] = 1.0 - wrong / max(n_all, 1)
+        out[(stream, "oracle")] = 1.0 - max(wrong, swap_wrong) / max(n_all, 1)
     return out
 
 

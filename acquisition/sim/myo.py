@@ -220,8 +220,18 @@ def _host_side(receipts: list[np.ndarray], p: MyoSimParams, rng, t0_ns: int,
 
 
 def simulate_myo(duration_s: float, params: MyoSimParams | None = None, seed: int = 0,
-                 t0_ns: int = 0, start_packet: int = 0) -> MyoTrace:
-    """A deterministic trace of ``duration_s`` seconds of armband output (see module doc)."""
+                 t0_ns: int = 0, start_packet: int = 0, *,
+                 imu_lost: np.ndarray | None = None) -> MyoTrace:
+    """A deterministic trace of ``duration_s`` seconds of armband output (see module doc).
+
+    ``imu_lost`` is an analysis hook, off by default (``None``: the trace is unchanged, bit
+    for bit): a bool mask, one entry per IMU packet, that replaces the IMU loss pattern the
+    seed drew, every random draw staying the same (the seed's own mask is still drawn, so
+    everything after it is too). With it, "the same run, but IMU packet 12 lost instead of
+    13" can be simulated to ask whether the host could tell the two apart
+    (:func:`acquisition.sim.oracle.imu_swap_bound`). It adds nothing the device can do:
+    :class:`SimMyo` never passes it.
+    """
     p = params or MyoSimParams()
     rng = np.random.default_rng(seed)
     scale = 1.0 / (1.0 + p.drift_ppm * 1e-6)  # host seconds per device second
@@ -249,7 +259,13 @@ def simulate_myo(duration_s: float, params: MyoSimParams | None = None, seed: in
                       [0.0, np.sin(a) * 0.1, 1.0], [0.0, 0.0, 28.6 * np.cos(a)])
         for a in ang
     ]
-    imu_lost = _lost_mask(i.size, p, rng)
+    drawn = _lost_mask(i.size, p, rng)
+    if imu_lost is None:
+        imu_lost = drawn
+    else:
+        imu_lost = np.asarray(imu_lost, dtype=bool).copy()
+        if imu_lost.shape != drawn.shape:
+            raise ValueError(f"imu_lost must have one entry per IMU packet ({drawn.size}), not {imu_lost.shape}")
     if p.quantised:
         emg_receipt, imu_receipt = _deliver_quantised([true[:, 1] + offset, imu_true + offset],
                                                       [emg_lost, imu_lost], p, rng, t0_ns)

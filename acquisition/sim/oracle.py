@@ -36,6 +36,28 @@ ambiguity inside deliveries: the quantised connection events' jitter, heavy-tail
 latency, and misplaced lines are all taken as resolvable, so the bound may be loose
 there. It is for a numbering from the stream's own receipts: for the IMU the arrival order
 interleaved with the EMG's (whose indices the phase mostly fixes) carries more.
+
+:func:`imu_swap_bound` is a second upper bound for the IMU, one that holds for a numbering
+from *both* streams' receipts and needs no model of what is ambiguous: the *swap test*.
+For every isolated single lost IMU packet ``L`` (packets ``L-2``, ``L-1``, ``L+1``, ``L+2``
+received, ``L`` at least 3 from either end) the same run is simulated again with the loss
+moved one slot either way (``simulate_myo(..., imu_lost=)``: every random draw the same).
+If the host receives exactly the same thing -- the same EMG receipt times (so the same
+characteristics: the EMG losses are unchanged) and the same IMU receipt times -- no method
+can tell the worlds apart: packet contents are taken to say nothing about the index (on
+the device they are motion; the simulator's test waves are not used by any numbering).
+The worlds are equally likely: moving an isolated loss keeps the loss chain's transitions
+(one 0 -> 1, one 1 -> 0), so the two masks are as probable (with ``loss_burst`` runs at
+least two long, as by default, an isolated loss is the chain's), and the draws after the
+mask do not depend on it. With ``k`` such worlds (the true one and the ``k - 1`` moves that
+look the same), the received packets next to the loss have other indices in each, and the
+best numbering gets ``(k - 1) / k`` packets wrong in expectation (``k = 2``: 1/2; ``k = 3``:
+2/3, guessing the middle). The bound is ``1 - sum((k - 1) / k) /
+n_received``. Like :func:`oracle_on_index` it is an expectation, estimated from the one
+simulated world (its ties, not averaged over the worlds that look the same), and it counts
+only these ties: every other ambiguity (runs, losses near others, moves by more than one
+slot) is taken as resolvable, so it is loose wherever those matter. It costs two
+simulations per isolated IMU loss.
 """
 
 from __future__ import annotations
@@ -43,6 +65,8 @@ from __future__ import annotations
 from math import comb
 
 import numpy as np
+
+from acquisition.sim.myo import MyoSimParams, MyoTrace, simulate_myo
 
 CLUMP_NS = 250_000  # the numbering's ``clump_s``: receipts closer than this were one release
 
@@ -96,3 +120,42 @@ def oracle_on_index(want, r_ns, modulus: int | None = None, clump_ns: float = CL
     """Upper bound on the expected fraction of packets on their true index (module doc)."""
     n = len(want)
     return 1.0 - unidentifiable(want, r_ns, modulus, clump_ns) / max(n, 1)
+
+
+def imu_swap_ties(duration_s: float, params: MyoSimParams | None = None, seed: int = 0,
+                  t0_ns: int = 0, trace: MyoTrace | None = None) -> dict[int, int]:
+    """The swap test (module doc) on ``simulate_myo(duration_s, params, seed, t0_ns)``
+    (``trace``: that trace, if already simulated): ``{L: k}`` for every isolated single lost
+    IMU packet ``L`` that ``k - 1 >= 1`` one-slot moves cannot be told apart from."""
+    a = trace if trace is not None else simulate_myo(duration_s, params, seed=seed, t0_ns=t0_ns)
+    lost = a.imu_lost
+    ri = a.received("imu")[0]
+    ties = {}
+    for L in np.flatnonzero(lost).tolist():
+        if L < 3 or L > lost.size - 4 or lost[L - 2:L].any() or lost[L + 1:L + 3].any():
+            continue
+        k = 1
+        for dst in (L - 1, L + 1):
+            m = lost.copy()
+            m[L], m[dst] = False, True
+            b = simulate_myo(duration_s, a.params, seed=seed, t0_ns=t0_ns, imu_lost=m)
+            if np.array_equal(a.emg_receipt_ns, b.emg_receipt_ns) and np.array_equal(ri, b.received("imu")[0]):
+                k += 1
+        if k > 1:
+            ties[L] = k
+    return ties
+
+
+def swap_unidentifiable(ties: dict[int, int]) -> float:
+    """Expected number of IMU packets the best numbering gets wrong on the swap test's ties."""
+    return sum((k - 1) / k for k in ties.values())
+
+
+def imu_swap_bound(duration_s: float, params: MyoSimParams | None = None, seed: int = 0,
+                   t0_ns: int = 0) -> float:
+    """Upper bound on the expected fraction of IMU packets on their true index, for any
+    numbering from both streams' receipts, by the swap test (module doc)."""
+    a = simulate_myo(duration_s, params, seed=seed, t0_ns=t0_ns)
+    n = int((a.imu_receipt_ns >= 0).sum())
+    ties = imu_swap_ties(duration_s, params, seed, t0_ns, trace=a)
+    return 1.0 - swap_unidentifiable(ties) / max(n, 1)

@@ -1,0 +1,61 @@
+"""The swap test (acquisition/sim/oracle.py) and its simulator hook (``simulate_myo(imu_lost=)``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from acquisition.sim.myo import MyoSimParams, simulate_myo
+from acquisition.sim.oracle import imu_swap_bound, imu_swap_ties
+
+T0 = 10**12
+# the same draws, so the same IMU losses (101, 105, 132: all isolated) on both grids
+GRID_30 = MyoSimParams(quantised=True, conn_interval_ms=30.0, max_per_event=8, loss=0.03)
+GRID_7_5 = MyoSimParams(quantised=True, conn_interval_ms=7.5, loss=0.03)
+
+
+def _same_receipts(a, b) -> bool:
+    return (np.array_equal(a.emg_receipt_ns, b.emg_receipt_ns)
+            and np.array_equal(a.received("imu")[0], b.received("imu")[0]))
+
+
+def test_imu_lost_hook_is_off_by_default_and_replaces_only_the_mask():
+    a = simulate_myo(3, GRID_30, seed=0, t0_ns=T0)
+    same = simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=a.imu_lost)
+    for f in ("emg_receipt_ns", "emg_lost", "emg_true_ns", "imu_receipt_ns", "imu_lost", "imu_true_ns"):
+        assert np.array_equal(getattr(a, f), getattr(same, f))
+    m = a.imu_lost.copy()
+    m[101], m[100] = False, True
+    b = simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m)
+    assert np.array_equal(b.imu_lost, m) and np.array_equal(b.emg_lost, a.emg_lost)
+    assert b.imu_receipt_ns[101] >= 0 > b.imu_receipt_ns[100]
+    with pytest.raises(ValueError):
+        simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m[:-1])
+
+
+def test_a_loss_moved_within_one_connection_event_cannot_be_seen():
+    """On a 30 ms grid, lost IMU packet 101 or 102 (all else equal): the host receives the
+    same on both streams, so the bound is below 1 by half a packet (101 or 100: not)."""
+    a = simulate_myo(3, GRID_30, seed=0, t0_ns=T0)
+    assert np.flatnonzero(a.imu_lost).tolist() == [101, 105, 132]
+    for dst, same in ((102, True), (100, False)):
+        m = a.imu_lost.copy()
+        m[101], m[dst] = False, True
+        assert _same_receipts(a, simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m)) == same
+    assert imu_swap_ties(3, GRID_30, seed=0, t0_ns=T0) == {101: 2}
+    n = int((a.imu_receipt_ns >= 0).sum())
+    bound = imu_swap_bound(3, GRID_30, seed=0, t0_ns=T0)
+    assert bound == pytest.approx(1 - 0.5 / n) and bound < 1
+
+
+def test_a_loss_whose_move_changes_the_receipts_keeps_the_bound_at_one():
+    """The same losses on a 7.5 ms grid: every IMU packet has its own connection event, so
+    moving a loss moves a receipt and the worlds are told apart."""
+    a = simulate_myo(3, GRID_7_5, seed=0, t0_ns=T0)
+    assert np.flatnonzero(a.imu_lost).tolist() == [101, 105, 132]
+    for dst in (100, 102):
+        m = a.imu_lost.copy()
+        m[101], m[dst] = False, True
+        assert not _same_receipts(a, simulate_myo(3, GRID_7_5, seed=0, t0_ns=T0, imu_lost=m))
+    assert imu_swap_ties(3, GRID_7_5, seed=0, t0_ns=T0) == {}
+    assert imu_swap_bound(3, GRID_7_5, seed=0, t0_ns=T0) == 1.0
