@@ -149,6 +149,18 @@ def inspect_file(path: str | Path) -> FileInfo:
     return info
 
 
+
+def clock_summary(c: dict) -> str:
+    """One stream's stored clock model (its ``clock.<stream>.*`` metadata) in words: the text
+    of ``graspkit inspect`` and the trial plot's caption."""
+    def g(k, scale=1e6):
+        try:
+            return f"{float(c[k]) / scale:.2f}"
+        except (KeyError, ValueError):
+            return "?"
+    return (f"offset {g('offset_ns')} ms, drift {g('drift_ppm', 1)} ppm, residual median "
+            f"{g('residual_median_ns')} ms / p99 {g('residual_p99_ns')} ms, lost {c.get('n_lost', '?')}")
+
 def sync_flash_offsets(path: str | Path) -> list[float]:
     """Residual offset (ms) of a camera at every ``sync_flash`` event of a trial file: when
     the first lit ``/<camera>/image`` frame is stamped minus when the flash fired (the
@@ -240,14 +252,7 @@ def format_report(report: dict[str, Any]) -> str:
         if fi["lost"]:
             lines.append("  lost (from gap events): " + ", ".join(f"{k} {v}" for k, v in sorted(fi["lost"].items())))
         for s, c in sorted(fi["clock"].items()):
-            def g(k, scale=1e6, c=c):
-                try:
-                    return f"{float(c[k]) / scale:.2f}"
-                except (KeyError, ValueError):
-                    return "?"
-            lines.append(f"  clock {s}: offset {g('offset_ns')} ms, drift {g('drift_ppm', 1)} ppm, "
-                         f"residual median {g('residual_median_ns')} ms / p99 {g('residual_p99_ns')} ms, "
-                         f"lost {c.get('n_lost', '?')}")
+            lines.append(f"  clock {s}: {clock_summary(c)}")
         if fi.get("sync_check"):
             sc = fi["sync_check"]
             lines.append(f"  sync check: eye frame lit {sc['eye_flash_offset_ms']:+.1f} ms after the flash "

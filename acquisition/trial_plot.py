@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from acquisition.inspect import inspect_file
+from acquisition.inspect import clock_summary, inspect_file
 
 _EVENT_COLORS = {"trial_start": "tab:green", "trial_stop": "tab:green", "cue": "tab:blue",
                  "sync_flash": "gold", "marker": "gold", "static_capture": "tab:purple",
@@ -60,13 +60,7 @@ def _read(path: Path):
 def _caption(info) -> str:
     lines = []
     for stream, c in sorted(info.clock.items()):
-        def g(k, scale=1e6, c=c):
-            try:
-                return f"{float(c[k]) / scale:.2f}"
-            except (KeyError, ValueError):
-                return "?"
-        lines.append(f"{stream}: offset {g('offset_ns')} ms, drift {g('drift_ppm', 1)} ppm, residual median "
-                     f"{g('residual_median_ns')} / p99 {g('residual_p99_ns')} ms, lost {c.get('n_lost', '?')}")
+        lines.append(f"{stream}: {clock_summary(c)}")
     head = ("clock model (host receipt -> corrected time, fitted per stream; log_time = corrected host "
             "monotonic time on the session's UTC anchor)")
     return head + ":\n" + ("\n".join(lines) if lines else "none in this file's metadata")

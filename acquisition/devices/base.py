@@ -12,6 +12,7 @@ simulated device and a real driver are interchangeable.
 from __future__ import annotations
 
 import abc
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,17 @@ STILL, VIDEO, FLASH, VIBRATE = "still", "video", "flash", "vibrate"
 
 class DeviceError(RuntimeError):
     """A device could not be opened or stopped working; the message says which and what to do."""
+
+
+def drain(q: queue.Queue) -> list:
+    """Everything waiting in ``q`` now, without blocking: a device's ``events()`` hands the
+    recorder what its threads queued since the last call."""
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
 
 
 def host_now_ns() -> int:

@@ -37,6 +37,7 @@ from acquisition.devices.base import (
     DeviceStats,
     EmgPacket,
     ImuPacket,
+    drain,
     host_now_ns,
 )
 from acquisition.devices.numbering import lost_between
@@ -514,12 +515,7 @@ class MyoArmband(BiosignalSource):
 
     def events(self) -> list[dict[str, Any]]:
         """Gap / disconnect / vibrate events since the last call (for the /events topic)."""
-        out = []
-        while True:
-            try:
-                out.append(self._events.get_nowait())
-            except queue.Empty:
-                return out
+        return drain(self._events)
 
     def gaps(self) -> list[Gap]:
         return list(self._gaps)

@@ -25,6 +25,7 @@ from acquisition.devices.base import (
     EmgPacket,
     ImuPacket,
     ReaderThread,
+    drain,
     host_now_ns,
 )
 from acquisition.drivers import myo_protocol as mp
@@ -335,12 +336,7 @@ class SimMyo(ReaderThread, BiosignalSource):
 
     def events(self) -> list[dict]:
         """Link drops and returns, as the BLE driver reports them."""
-        out = []
-        while True:
-            try:
-                out.append(self._events.get_nowait())
-            except queue.Empty:
-                return out
+        return drain(self._events)
 
     def vibrate(self, duration: str = "short") -> int:
         mp.parse_command(mp.cmd_vibrate(mp.VibrationType[duration.upper()]))
