@@ -63,9 +63,7 @@ class AtomicShardWriter:
 
     def __init__(self, path: str | Path, schema: pa.Schema = SAMPLE_SCHEMA, *, fsync: bool = True):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.schema = schema
-        self.fsync = fsync
         self._publish = atomic_open(self.path, "wb", fsync=fsync)  # entered here, left at commit/abort
         self._file = self._publish.__enter__()
         opts = writer_options(schema)
