@@ -76,5 +76,5 @@ def test_no_dependency_only_a_benchmark_uses():
     tooling = {"dev", "bench", "all"}
     unused = [f"{d} ({where})" for d, where in declared().items()
               if where not in tooling and d not in imported
-              and d not in ("protobuf", "waitress", "tomli", "mcap-protobuf-support", "foxglove-schemas-protobuf")]
+              and d != "protobuf"]  # pinned for mcap-protobuf-support and foxglove-schemas-protobuf
     assert not unused, "declared for the packages but never imported by them:\n" + "\n".join(unused)
