@@ -11,6 +11,8 @@ a CSV carries it in a ``<name>.taxonomy.json`` beside it.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pyarrow as pa
 
 TAXONOMY_KEY = b"graspkit.taxonomy"
@@ -43,8 +45,6 @@ REQUIRED_COLUMNS = ("labeller_id", "ranking")
 CAPTURE_COLUMNS = ("capture_id", "image_id")
 
 
-def taxonomy_sidecar(path):
+def taxonomy_sidecar(path: str | Path) -> Path:
     """The taxonomy file beside a CSV export (``rankings.csv`` -> ``rankings.taxonomy.json``)."""
-    from pathlib import Path
-
     return Path(path).with_suffix(".taxonomy.json")
