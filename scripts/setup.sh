@@ -42,10 +42,34 @@ if ! fresh "$STAMP" && ! fresh "$VENV/.graspkit-installed-all"; then  # `all` ho
       exit 1
     fi
   }
-  say "updating pip"
-  pip_quiet install -q --disable-pip-version-check --upgrade pip
-  say "installing graspkit[$EXTRAS] (torch included; a few minutes the first time; log: $LOG)"
-  pip_quiet install -q --disable-pip-version-check -e ".[$EXTRAS]"
+  # uv installs (its cache makes a reinstall of the 5.5 GB torch take seconds instead of
+  # about 100 s), from the sources pip is configured with (scripts/uv_sources.py); pip
+  # itself when uv cannot be had, or with GRASPKIT_INSTALLER=pip.
+  UV=""
+  if [ "${GRASPKIT_INSTALLER:-uv}" = uv ]; then
+    if [ -x "$BIN/uv" ] || "$BIN/python" -m pip install -q --disable-pip-version-check uv >>"$LOG" 2>&1; then
+      UV="$BIN/uv"
+    else
+      say "uv could not be installed (see $LOG); installing with pip instead"
+    fi
+  fi
+  if [ -n "$UV" ]; then
+    say "installing graspkit[$EXTRAS] with uv (torch included; a few minutes the first time; log: $LOG)"
+    UV_SOURCES=()  # a read loop, not mapfile: macOS's bash 3.2 has none
+    while IFS= read -r option; do [ -n "$option" ] && UV_SOURCES+=("$option"); done \
+      < <("$BIN/python" scripts/uv_sources.py)
+    if ! "$UV" pip install --python "$BIN/python" ${UV_SOURCES[@]+"${UV_SOURCES[@]}"} -e ".[$EXTRAS]" >>"$LOG" 2>&1; then
+      echo "setup: ERROR: uv pip install -e .[$EXTRAS] failed; the last lines of $LOG:" >&2
+      tail -n 40 "$LOG" >&2
+      echo "setup: (GRASPKIT_INSTALLER=pip bash $0 installs with pip instead)" >&2
+      exit 1
+    fi
+  else
+    say "updating pip"
+    pip_quiet install -q --disable-pip-version-check --upgrade pip
+    say "installing graspkit[$EXTRAS] (torch included; a few minutes the first time; log: $LOG)"
+    pip_quiet install -q --disable-pip-version-check -e ".[$EXTRAS]"
+  fi
   touch "$STAMP"
 fi
 say "ready: $("$BIN/graspkit" --version) in $VENV"

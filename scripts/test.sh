@@ -41,7 +41,7 @@ fi
 # quick demo runs once, the longest first: tests/conftest.py), then the real-time tests
 # (records on real threads and asserts timing) alone, so that the other tests' load cannot
 # stall them.
-run_pytest -n "${GRASPKIT_TEST_WORKERS:-auto}" --dist loadscope -m "not realtime"
+run_pytest -n "${GRASPKIT_TEST_WORKERS:-auto}" --dist loadscope -m "not realtime" --durations=15
 rc1=$?
 run_pytest -m realtime -p no:xdist
 rc2=$?
