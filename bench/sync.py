@@ -108,7 +108,7 @@ def lost_in(idx) -> int:
     return int((d[d > 1] - 1).sum())
 
 
-def run(p: MyoSimParams, seconds: float, seeds: range) -> dict:
+def run(p: MyoSimParams, seconds: float, seeds: range, online_only: bool = False) -> dict:
     out = {}
     rows = {(s, k): [] for s in ("emg", "imu") for k in ("online", "offline")}
     wrong = {"emg": 0.0, "imu": 0.0}
@@ -121,25 +121,30 @@ def run(p: MyoSimParams, seconds: float, seeds: range) -> dict:
         for stream, mod in (("emg", 4), ("imu", None)):
             causal[stream].append(causal_time_errors(tr, stream))
             r, _ch, want, true = got[stream]
-            wrong[stream] += unidentifiable(want, r, mod)
-            if stream == "emg":  # knowing only what the host knows of the hidden runs
-                by_phase += unidentifiable_by_phase(want, r, loss_prior(p))
             n_all[stream] += want.size
             lost_true = int(want[-1] - want[0] + 1 - want.size)
             idx, est, oc = rec[stream]
             rows[(stream, "online")].append((idx, est, lost_in(idx), want, true, lost_true))
+            if online_only:  # the written numbering and times only: no oracles, no stored model
+                continue
+            wrong[stream] += unidentifiable(want, r, mod)
+            if stream == "emg":  # knowing only what the host knows of the hidden runs
+                by_phase += unidentifiable_by_phase(want, r, loss_prior(p))
             m, fidx = oc.final_model()  # what the trial file stores
             rows[(stream, "offline")].append((fidx, m.time_of(fidx), m.n_lost, want, true, lost_true))
-        if p.quantised:  # two simulations per isolated IMU loss: grids only
+        if p.quantised and not online_only:  # two simulations per isolated IMU loss: grids only
             swap_wrong += swap_unidentifiable(imu_swap_ties(seconds, p, seed, 10**12, trace=tr))
     for (stream, k), v in rows.items():
+        if not v:  # online_only: no stored rows
+            out[(stream, k)] = None
+            continue
         # indices of different seeds start at 0 each: compare per seed, then pool
         p99 = np.percentile(np.concatenate([np.abs((x[1] - x[4]) - np.median(x[1] - x[4])) for x in v]),
                             99) / 1e6
         on_idx = np.mean(np.concatenate([x[0] - x[0][0] == x[3] - x[3][0] for x in v]))
         out[(stream, k)] = (p99, on_idx, sum(x[2] for x in v), sum(x[5] for x in v))
-    out[("emg", "oracle")] = 1.0 - max(wrong["emg"], by_phase) / max(n_all["emg"], 1)
-    out[("imu", "oracle")] = 1.0 - max(wrong["imu"], swap_wrong) / max(n_all["imu"], 1)
+    for stream, w in (("emg", max(wrong["emg"], by_phase)), ("imu", max(wrong["imu"], swap_wrong))):
+        out[(stream, "oracle")] = None if online_only else 1.0 - w / max(n_all[stream], 1)
     for stream in ("emg", "imu"):
         out[(stream, "bound")] = causal_p99_ms(causal[stream]) if p.quantised else None
     return out
@@ -167,6 +172,9 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0,
                     help="seeds first-seed .. first-seed + seeds - 1 (2 --seeds 7: the held-out seeds 2-8)")
     ap.add_argument("--only", default=None, help="run the scenarios whose name contains this")
+    ap.add_argument("--online-only", action="store_true",
+                    help="only what the recorder writes online (the oracles' columns and the stored "
+                         "model left out: about 8x faster, for changes to the online clock)")
     a = ap.parse_args()
     seeds = range(a.first_seed, a.first_seed + a.seeds)
     print(f"sync bench: seeds {seeds.start}-{seeds.stop - 1} x {a.seconds:.0f} s per scenario; base: offset {BASE.offset_ms} ms, "
@@ -181,17 +189,23 @@ def main() -> None:
     for name, kw in SCENARIOS.items():
         if a.only and a.only not in name:
             continue
-        res = run(replace(BASE, **kw), a.seconds, seeds)
+        res = run(replace(BASE, **kw), a.seconds, seeds, online_only=a.online_only)
         for stream in ("emg", "imu"):
             orc, bound = res[(stream, "oracle")], res[(stream, "bound")]
             cells, marks = [], []
             for k, goal in (("online", 3.0), ("offline", 2.0)):
+                if res[(stream, k)] is None:
+                    cells.append(f"{'-':>13} {'-':>8} {'-':>9}")
+                    marks.append("-")
+                    continue
                 p99, on_idx, lost, lost_true = res[(stream, k)]
-                marks.append(verdict(p99, on_idx, lost / max(lost_true, 1), orc, goal,
-                                     bound if k == "online" else None))
+                # without the oracle (--online-only) the index goal is 99.9 % for every row
+                marks.append(verdict(p99, on_idx, lost / max(lost_true, 1), 1.0 if orc is None else orc,
+                                     goal, bound if k == "online" else None))
                 cells.append(f"{p99:>13.3f} {on_idx:>8.2%} {f'{lost}/{lost_true}':>9}")
             b = "-" if bound is None else f"{bound:.2f}"
-            print(f"{name:<28} {stream:<4} {cells[0]} {b:>6}   {cells[1]} {orc:>8.2%}  {marks[1]} | {marks[0]}")
+            o = "-" if orc is None else f"{orc:.2%}"
+            print(f"{name:<28} {stream:<4} {cells[0]} {b:>6}   {cells[1]} {o:>8}  {marks[1]} | {marks[0]}")
     print(f"goals: stored p99 < 2 ms, online p99 < 3 ms; >= 99.9 % on the true index; lost reported within "
           f"2 % of the truth ({time.perf_counter() - t0:.0f} s)")
 

@@ -43,7 +43,7 @@ fi
 # stall them.
 run_pytest -n "${GRASPKIT_TEST_WORKERS:-auto}" --dist loadscope -m "not realtime" --durations=15
 rc1=$?
-run_pytest -m realtime -p no:xdist
+run_pytest -m realtime -p no:xdist --durations=10
 rc2=$?
 [ "$rc1" = "0" ] && [ "$rc2" = "0" ] && exit 0
 echo "test: FAILED (parallel phase exit $rc1, real-time phase exit $rc2; see above)" >&2

@@ -14,6 +14,7 @@ from .lines import (
     DRIFT_PRIOR_PPM,
     blended_slope,
     fit_segments,
+    lattice_slope,
     lower_envelope_intercept,
     shared_crystal_periods,
 )
@@ -99,6 +100,14 @@ class OnlineClock:
         self.time_rate_ppm = DRIFT_PRIOR_PPM
         self.time_warmup_s = 3.0
         self._tline: tuple[int, float, float, int] | None = None  # (segment start, a, b, at receipt)
+        # once a connection-event staircase shows a corner, its corners give the crystal's
+        # line (:func:`lattice_slope`, what the stored model uses): the written times take
+        # that line at once instead of creeping toward the envelope at ``time_rate_ppm``
+        # (30 ms held-out seed 6: a corner 36 s in left the capped line 4.3 ms off). Looked
+        # for once per ``lattice_every_s`` of items; with a ``ref`` the ref's slope (one crystal)
+        self.lattice_every_s = 1.0
+        self._lat: tuple[int, float] | None = None  # (segment start, period)
+        self._lat_next = (0, 0)  # (segment start, segment items at the next look)
         self.ref_wait_ns = 0.6e9  # the longest an item waits for the ref (below the hold: 0.8 s)
         self.ref_fit_n = 39  # items of a segment numbered before the order bounds' fit (< hold)
         self._defer: deque = deque()  # (position, u, phase, t) not yet in the path
@@ -158,7 +167,23 @@ class OnlineClock:
         u = (y[-256:] - self._a) / self._b + x[0]
         self._d = float(np.median(u - x[-256:]))
         self._since_fit = 0
+        self._look_for_lattice(x, y)
         self._move_time_line()
+
+    def _look_for_lattice(self, x: np.ndarray, y: np.ndarray) -> None:
+        seg = self._seg_start
+        if self._lat_next[0] != seg:
+            self._lat_next = (seg, 0)
+        if x.size < self._lat_next[1]:
+            return
+        self._lat_next = (seg, x.size + int(self.lattice_every_s * self.rate_hz))
+        ref = self.ref
+        if ref is not None and ref._lat is not None and ref._lat[0] == ref._seg_start:
+            self._lat = (seg, self.ref_ratio * ref._lat[1])  # the armband's EMG: one crystal
+        else:
+            b = lattice_slope(x, y, self.period)
+            if b is not None:
+                self._lat = (seg, b)
 
     def _move_time_line(self) -> None:
         """The written times' line toward the numbering's, rate-limited (``time_rate_ppm``)."""
@@ -167,6 +192,14 @@ class OnlineClock:
         i_now, t_now = self._idx[-1], self._t[-1]
         target = self._a + self._b * (i_now - x0)
         tl = self._tline
+        lat = self._lat
+        if lat is not None and lat[0] == seg and tl is not None and tl[0] == seg:
+            # the staircase's corners give the crystal's slope: the written line turns to it
+            # where it is now (times stay continuous; the offset before the corner was the
+            # envelope's, and one constant offset is the latency's business)
+            was = tl[1] + tl[2] * (i_now - x0)
+            self._tline = (seg, was - lat[1] * (i_now - x0), lat[1], t_now)
+            return
         if tl is None or tl[0] != seg or t_now - self._t[seg] < self.time_warmup_s * 1e9:
             value = target
         else:

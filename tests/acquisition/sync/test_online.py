@@ -243,8 +243,9 @@ def test_written_times_stay_continuous_at_a_staircase_corner():
     and the earliest receipts drop by a lattice step (10 ms). The numbering's envelope
     follows; the true line does not jump, and the written times no longer do either (their
     line moves at most as fast as a crystal drifts): no step between neighbours, online
-    p99 10.6 -> 4.3 ms (the rest is the line drifting toward the new envelope at 100 ppm),
-    the numbering unchanged."""
+    p99 10.6 -> 4.3 ms; and once the corner is seen the line turns to the corner's slope
+    instead of creeping toward the new envelope at 100 ppm: 4.3 -> 1.1 ms, the last 20 s
+    within 0.5 ms of the truth (2.8-4.4 ms off before). The numbering is unchanged."""
     p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.01, quantised=True,
                      conn_interval_ms=30.0, max_per_event=8)
     tr = simulate_myo(60, p, seed=6, t0_ns=10**12)
@@ -254,4 +255,6 @@ def test_written_times_stay_continuous_at_a_staircase_corner():
     err = est - true
     settled = r - r[0] > 3e9  # the line's first seconds settle freely (time_warmup_s)
     assert np.max(np.abs(np.diff(err[settled]))) < 1e6  # it jumped by 9 ms at the corner
-    assert np.percentile(np.abs(err - np.median(err)), 99) < 5e6
+    err = err - np.median(err)
+    assert np.percentile(np.abs(err), 99) < 2e6
+    assert np.max(np.abs(err[r - r[0] > 40e9])) < 1e6
