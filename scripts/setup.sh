@@ -59,12 +59,13 @@ if ! fresh "$STAMP" && ! fresh "$VENV/.graspkit-installed-all"; then  # `all` ho
     while IFS= read -r option; do [ -n "$option" ] && UV_SOURCES+=("$option"); done \
       < <("$BIN/python" scripts/uv_sources.py)
     if ! "$UV" pip install --python "$BIN/python" ${UV_SOURCES[@]+"${UV_SOURCES[@]}"} -e ".[$EXTRAS]" >>"$LOG" 2>&1; then
-      echo "setup: ERROR: uv pip install -e .[$EXTRAS] failed; the last lines of $LOG:" >&2
-      tail -n 40 "$LOG" >&2
-      echo "setup: (GRASPKIT_INSTALLER=pip bash $0 installs with pip instead)" >&2
-      exit 1
+      # e.g. an index that needs pip's keyring or a setting uv does not share: pip decides
+      say "uv could not install (its last lines: below); installing with pip instead"
+      tail -n 5 "$LOG" | sed 's/^/setup:   /'
+      UV=""
     fi
-  else
+  fi
+  if [ -z "$UV" ]; then
     say "updating pip"
     pip_quiet install -q --disable-pip-version-check --upgrade pip
     say "installing graspkit[$EXTRAS] (torch included; a few minutes the first time; log: $LOG)"
