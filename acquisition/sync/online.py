@@ -101,10 +101,11 @@ class OnlineClock:
         self.time_warmup_s = 3.0
         self._tline: tuple[int, float, float, int] | None = None  # (segment start, a, b, at receipt)
         # once a connection-event staircase shows a corner, its corners give the crystal's
-        # line (:func:`lattice_slope`, what the stored model uses): the written times take
-        # that line at once instead of creeping toward the envelope at ``time_rate_ppm``
-        # (30 ms held-out seed 6: a corner 36 s in left the capped line 4.3 ms off). Looked
-        # for once per ``lattice_every_s`` of items; with a ``ref`` the ref's slope (one crystal)
+        # slope (:func:`lattice_slope`, what the stored model uses): the written line turns
+        # to that slope where it stands instead of creeping toward the envelope at
+        # ``time_rate_ppm`` (30 ms held-out seed 6: a corner 36 s in left the capped line
+        # 4.3 ms off). Looked for once per ``lattice_every_s`` of items; with a ``ref`` the
+        # ref's slope (one crystal)
         self.lattice_every_s = 1.0
         self._lat: tuple[int, float] | None = None  # (segment start, period)
         self._lat_next = (0, 0)  # (segment start, segment items at the next look)

@@ -245,7 +245,7 @@ def test_written_times_stay_continuous_at_a_staircase_corner():
     line moves at most as fast as a crystal drifts): no step between neighbours, online
     p99 10.6 -> 4.3 ms; and once the corner is seen the line turns to the corner's slope
     instead of creeping toward the new envelope at 100 ppm: 4.3 -> 1.1 ms, the last 20 s
-    within 0.5 ms of the truth (2.8-4.4 ms off before). The numbering is unchanged."""
+    within 0.5 ms of the truth (up to 4.4 ms off before). The numbering is unchanged."""
     p = MyoSimParams(offset_ms=37, drift_ppm=50, jitter_ms=2, loss=0.01, quantised=True,
                      conn_interval_ms=30.0, max_per_event=8)
     tr = simulate_myo(60, p, seed=6, t0_ns=10**12)
