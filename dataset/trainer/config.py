@@ -41,6 +41,8 @@ class TrainConfig:
     head: str = "logworth"  # logworth | sigmoid (the paper's)
     colour: str = "rgb"  # rgb | grey: the network's input (models.GraspNet.prepare)
     standardize: bool = False  # each input image to mean 0, sd 1 (models.GraspNet.prepare)
+    crop: str = "none"  # none | box: the input cut to the object's square (dataset.object_crop)
+    crop_margin: float = 1.3  # box crop: the square's side / the box's longer side
     epochs: int = 10
     lr: float = 1e-3
     batch_size: int = 32  # per process

@@ -93,6 +93,7 @@ def evaluate_run(
 def _evaluate_checkpoint(run_dir: Path, split, data, checkpoint, device, batch_size, workers, progress):
     from ..baselines import dataset_baselines
     from ..folder import dataset_fingerprint
+    from ..object_crop import CropSpec
     from .predict import load_checkpoint
     from .torch_data import ShardRankingDataset
 
@@ -114,7 +115,8 @@ def _evaluate_checkpoint(run_dir: Path, split, data, checkpoint, device, batch_s
                    "n_trials_with_grasp_performed": c["n_trials_with_grasp_performed"]}
         return metrics, {"note": np.array(own.get("note", ""))}
     ds = ShardRankingDataset(data, split, batch_size=batch_size,
-                             image_size=ckpt["config"]["image_size"], taxonomy=tax)
+                             image_size=ckpt["config"]["image_size"], taxonomy=tax,
+                             crop=CropSpec.from_config(ckpt["config"]))
     scores, rankings, mask, ids, _ = score_split(model, ds, device, workers, progress, desc=f"evaluate {split}")
     metrics = evaluate_scores(scores, rankings, mask, tax)
     try:

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..object_crop import CropSpec
 from ..plackett_luce import top1_probabilities
 from ..shard_reader import MEAN, STD
 from .exported import (
@@ -106,6 +107,7 @@ def export_metadata(ckpt: dict, *, run: str | Path, checkpoint: str, fmt: str) -
     spec = ckpt["model_spec"]
     tax = ckpt["taxonomy"]
     size = int(ckpt["config"]["image_size"])
+    crop = CropSpec.from_config(ckpt["config"])
     temperature = float(ckpt.get("temperature") or 1.0)
     try:
         from importlib.metadata import version
@@ -124,9 +126,13 @@ def export_metadata(ckpt: dict, *, run: str | Path, checkpoint: str, fmt: str) -
         "input": {
             "name": INPUT_NAME, "shape": ["batch", 3, size, size], "dtype": "float32", "layout": "NCHW",
             "image_size": size,
+            # the picture cut to the object's square first (dataset.object_crop.apply_crop)
+            "crop": crop.to_dict(),
             "preprocessing": {
                 "function": "dataset.shard_reader.preprocess",
                 "steps": ["RGB uint8 (H, W, 3)",
+                          *([f"cut to the square around the object's box, side {crop.margin:g} x its longer "
+                             "side, filled with the picture's border median outside it"] if crop.active else []),
                           f"resize to {size}x{size} (cv2.INTER_AREA when shrinking, cv2.INTER_LINEAR when enlarging)",
                           "divide by 255", "subtract mean, divide by std (per channel, RGB order)",
                           "transpose to CHW float32"],
@@ -275,12 +281,14 @@ def _quiet_root_logger():
 # checking on a split
 # ---------------------------------------------------------------------------------------
 def split_batches(data: str | Path, split: str, image_size: int, taxonomy, batch_size: int = 32,
-                  limit: int | None = None):
+                  limit: int | None = None, crop=None):
     """(images (B, 3, S, S) float32, rankings, mask) batches of a split, preprocessed as the
-    trainer does; ``limit``: stop after about that many images."""
+    trainer does (``crop``: the run's :class:`~dataset.object_crop.CropSpec`); ``limit``: stop
+    after about that many images."""
     from .torch_data import ShardRankingDataset
 
-    ds = ShardRankingDataset(data, split, batch_size=batch_size, image_size=image_size, taxonomy=taxonomy)
+    ds = ShardRankingDataset(data, split, batch_size=batch_size, image_size=image_size, taxonomy=taxonomy,
+                             crop=crop)
     seen = 0
     for b in ds:
         yield b["image"].numpy(), b["rankings"].numpy(), b["mask"].numpy()
@@ -304,7 +312,8 @@ def _split_available(data: Path | None, split: str) -> str | None:
     return None
 
 
-def compare_on_split(torch_model, files: dict[str, Path], data: Path, split: str, image_size: int, taxonomy) -> dict:
+def compare_on_split(torch_model, files: dict[str, Path], data: Path, split: str, image_size: int, taxonomy,
+                     crop=None) -> dict:
     """Run torch and every file of ``files`` (label -> path) over ``split``: the max abs
     difference of each file's probabilities from torch's, and each one's AO."""
     import torch
@@ -315,7 +324,7 @@ def compare_on_split(torch_model, files: dict[str, Path], data: Path, split: str
     scores: dict[str, list[np.ndarray]] = {"torch": [], **{k: [] for k in runners}}
     ranks, masks = [], []
     with torch.no_grad():
-        for x, r, m in split_batches(data, split, image_size, taxonomy):
+        for x, r, m in split_batches(data, split, image_size, taxonomy, crop=crop):
             scores["torch"].append(torch_model(torch.from_numpy(x)).numpy())
             for label, ex in runners.items():
                 scores[label].append(ex.log_worths(x))
@@ -377,6 +386,7 @@ def export_run(
 
     tax = Taxonomy.from_dict(ckpt["taxonomy"])
     size = int(ckpt["config"]["image_size"])
+    crop = CropSpec.from_config(ckpt["config"])
     out = Path(out) if out is not None else default_out(run, fmt, int8)
     if out.suffix != SUFFIX[fmt]:
         raise ValueError(f"--out {out}: a {fmt} file ends in {SUFFIX[fmt]}")
@@ -398,7 +408,8 @@ def export_run(
                     raise ValueError(f"static int8 calibrates on the {calibration_split} split's images, but {why}; "
                                      "or use --int8 dynamic (no images needed)")
                 calib = np.concatenate([x for x, _, _ in split_batches(data_path, calibration_split, size, tax,
-                                                                       limit=calibration_images)])[:calibration_images]
+                                                                       limit=calibration_images, crop=crop)]
+                                       )[:calibration_images]
             qpath = quantize_onnx(target, Path(tmp) / "int8.onnx", int8, calib)
             meta["int8"] = {"method": int8, "calibration": (
                 {"split": calibration_split, "images": int(len(calib)), "method": "MinMax, per-channel weights (QDQ)"}
@@ -409,7 +420,7 @@ def export_run(
             if why is not None:
                 checks = {"skipped": why}
             else:
-                checks = compare_on_split(model, files, data_path, check_split, size, tax)
+                checks = compare_on_split(model, files, data_path, check_split, size, tax, crop=crop)
                 checks["max_abs_diff"] = checks.pop("max_abs_diff_exported")
                 checks["ao_float"] = checks.pop("ao_exported")
                 checks["dataset_fingerprint"] = _fingerprint(data_path)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..object_crop import CropSpec
 from ..taxonomy import Taxonomy
 
 EXPORT_FORMAT = "graspkit.exported-model"
@@ -125,6 +126,7 @@ class ExportedModel:
             self.meta = read_metadata(self.path)
         self.taxonomy = Taxonomy.from_dict(self.meta["taxonomy"])
         self.image_size = int(self.meta["input"]["image_size"])
+        self.crop = CropSpec.from_config(self.meta["input"].get("crop"))
 
     @property
     def name(self) -> str:

@@ -82,13 +82,15 @@ def fuse(s_image: np.ndarray, s_signal: np.ndarray, weights: tuple[float, float]
 # ---------------------------------------------------------------------------------------
 def image_scores_by_capture(image_run: str | Path, data: str | Path, split: str, device="cpu") -> dict[str, np.ndarray]:
     """hand image id -> the image run's (calibrated) log-worths, averaged over its copies."""
+    from ..object_crop import CropSpec
     from .evaluate import score_split
     from .predict import load_checkpoint
     from .torch_data import ShardRankingDataset
 
     model, ckpt = load_checkpoint(image_run, device=device)
     ds = ShardRankingDataset(data, split, batch_size=64, image_size=ckpt["config"]["image_size"],
-                             taxonomy=Taxonomy.from_dict(ckpt["taxonomy"]))
+                             taxonomy=Taxonomy.from_dict(ckpt["taxonomy"]),
+                             crop=CropSpec.from_config(ckpt["config"]))
     scores, _r, _m, ids, _ = score_split(model, ds, device)
     acc: dict[str, list] = {}
     for sid, s in zip(ids, scores, strict=True):

@@ -43,14 +43,19 @@ def predict(
     device: str = "cpu",
     batch_size: int = 32,
     threads: int | None = None,
+    boxes=None,
 ) -> list[dict]:
     """Per image: ``{"image", "probabilities": {grasp_id: p}, "ranking": [grasp ids],
-    "ranking_names": [...], "scores": [...]}``.
+    "ranking_names": [...], "scores": [...], "input": {...}}``.
 
     ``run_dir``: a run folder or checkpoint, or a model file of ``graspkit export`` (ONNX,
     TorchScript). ``images``: paths to image files, encoded bytes, or RGB uint8 arrays (H, W, 3).
+    ``boxes``: per image the object's box ``(x_min, y_min, x_max, y_max)`` or None, for a
+    model trained on box crops (``--crop box``); where none is given the object is found by
+    the segmenter (:func:`~dataset.trainer.predictor.find_object_box`). ``input`` says how
+    the picture was cut (:func:`~dataset.trainer.predictor.model_picture`).
     """
-    from .predictor import open_model
+    from .predictor import model_picture, open_model
 
     model = open_model(run_dir, checkpoint=checkpoint, device=device, threads=threads)
     tax = model.taxonomy
@@ -72,12 +77,15 @@ def predict(
                 raise ValueError(f"image {i}: arrays must be RGB uint8 (H, W, 3), got {a.shape} {a.dtype}")
             names.append(f"image {i}")
             arrays.append(a)
-    scores = [model.log_worths(np.stack([preprocess(a, size) for a in arrays[s : s + batch_size]]))
+    if boxes is not None and len(boxes) != len(arrays):
+        raise ValueError(f"{len(boxes)} boxes for {len(arrays)} images: give one box (or None) per image")
+    cut = [model_picture(a, model.crop, None if boxes is None else boxes[i]) for i, a in enumerate(arrays)]
+    scores = [model.log_worths(np.stack([preprocess(a, size) for a, _ in cut[s : s + batch_size]]))
               for s in range(0, len(arrays), batch_size)]
     S = np.concatenate(scores).astype(np.float64)
     probs = pl.top1_probabilities(S)
     out = []
-    for name, sc, p in zip(names, S, probs, strict=True):
+    for name, sc, p, (_, how) in zip(names, S, probs, cut, strict=True):
         order = np.argsort(-sc, kind="stable")
         out.append({
             "image": name,
@@ -85,6 +93,7 @@ def predict(
             "ranking": [tax.ids[g] for g in order],
             "ranking_names": [tax.names[g] for g in order],
             "scores": [float(v) for v in sc],
+            "input": how,
         })
     return out
 
@@ -92,7 +101,10 @@ def predict(
 def format_predictions(results: list[dict], taxonomy_names: dict[str, str] | None = None) -> str:
     lines = []
     for r in results:
-        lines.append(r["image"])
+        how = r.get("input", {})
+        cut = (f"  (cut to the object's box {how['box']})" if how.get("box") else
+               f"  (whole picture: the model expects the object's box, but {how['why']})" if how.get("why") else "")
+        lines.append(r["image"] + cut)
         for rank, (gid, name) in enumerate(zip(r["ranking"], r["ranking_names"], strict=True), 1):
             lines.append(f"  {rank}. {name:<22} {100 * r['probabilities'][gid]:6.2f} %")
     return "\n".join(lines)

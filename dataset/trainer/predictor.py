@@ -1,9 +1,10 @@
 """One face for every kind of model a user can point ``graspkit predict`` at: a run folder
 or checkpoint (torch), an exported ONNX file (ONNX Runtime) or an exported TorchScript file.
 
-Each gives ``taxonomy``, ``image_size``, ``name`` and ``log_worths(x)`` for preprocessed
-images (B, 3, S, S) float32, so prediction, the live loop and the latency bench run any of
-them the same way, and a user can compare a run with its exported file image by image.
+Each gives ``taxonomy``, ``image_size``, ``crop`` (how the picture is cut first:
+:mod:`dataset.object_crop`), ``name`` and ``log_worths(x)`` for preprocessed images
+(B, 3, S, S) float32, so prediction, the live loop and the latency bench run any of them the
+same way, and a user can compare a run with its exported file image by image.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..object_crop import CropSpec, apply_crop
 from ..shard_reader import decode_image, preprocess
 from ..taxonomy import Taxonomy
 from .exported import ExportedModel, exported_kind
@@ -34,6 +36,7 @@ class RunModel:
         self.model, self.ckpt = load_checkpoint(run, which=checkpoint, device=device)
         self.taxonomy = Taxonomy.from_dict(self.ckpt["taxonomy"])
         self.image_size = int(self.ckpt["config"]["image_size"])
+        self.crop = CropSpec.from_config(self.ckpt["config"])
         self.name = f"{self.path.name} ({checkpoint} checkpoint, torch {self.ckpt['model_spec']['backbone']})"
 
     def log_worths(self, x: np.ndarray) -> np.ndarray:
@@ -51,8 +54,48 @@ def open_model(path: str | Path, *, checkpoint: str = "best", device: str = "cpu
     return RunModel(path, checkpoint=checkpoint, device=device, threads=threads)
 
 
-def frame_input(image, image_size: int, what: str = "frame") -> np.ndarray:
-    """A JPEG/PNG frame (bytes) or RGB uint8 array -> the model's (1, 3, S, S) input, exactly as
-    ``graspkit predict`` preprocesses a photo."""
+def find_object_box(rgb: np.ndarray) -> tuple[tuple[int, int, int, int] | None, str]:
+    """``(box, why)``: the box (pascal_voc, max exclusive) of the one object in a picture taken
+    as the study takes hand-view photos (on a black curtain), found by the dataset builder's own
+    segmenter; ``None`` and the segmenter's reasons where it found none it trusts."""
+    from augment.segment import segment
+
+    res = segment(np.ascontiguousarray(np.asarray(rgb)[..., ::-1]))
+    ys, xs = np.nonzero(res.mask)
+    if xs.size == 0:
+        return None, "no object found (nothing brighter than the background)"
+    if res.report.flagged:
+        return None, "; ".join(res.report.reasons)
+    return (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), ""
+
+
+def model_picture(rgb: np.ndarray, crop: CropSpec, box=None) -> tuple[np.ndarray, dict]:
+    """The picture as a model with ``crop`` takes it, and what was done: ``{"crop": "none"}``,
+    ``{"crop": "box", "box": [...], "found": bool}`` or, where a box model gets no box and the
+    segmenter finds none, the whole picture with ``"why"`` (the model then sees the object at
+    another scale than in training, so its probabilities are less sure than they look)."""
+    if not crop.active:
+        return rgb, {"crop": "none"}
+    found = box is None
+    if found:
+        box, why = find_object_box(rgb)
+        if box is None:
+            return rgb, {"crop": "whole picture", "box": None, "why": why}
+    box = tuple(int(v) for v in box)
+    return apply_crop(rgb, crop, box), {"crop": crop.kind, "box": list(box), "found": found}
+
+
+def frame_input_cut(image, image_size: int, what: str = "frame", crop: CropSpec | None = None,
+                    box=None) -> tuple[np.ndarray, dict]:
+    """A JPEG/PNG frame (bytes) or RGB uint8 array -> (the model's (1, 3, S, S) input, how it
+    was cut: :func:`model_picture`), exactly as ``graspkit predict`` preprocesses a photo
+    (``crop``: the model's; ``box``: the object's, or found by :func:`find_object_box`)."""
     rgb = decode_image(bytes(image), what=what) if isinstance(image, (bytes, bytearray, memoryview)) else image
-    return preprocess(np.asarray(rgb), image_size)[None]
+    rgb, how = model_picture(np.asarray(rgb), crop or CropSpec(), box)
+    return preprocess(rgb, image_size)[None], how
+
+
+def frame_input(image, image_size: int, what: str = "frame", crop: CropSpec | None = None,
+                box=None) -> np.ndarray:
+    """The model's input alone (:func:`frame_input_cut`)."""
+    return frame_input_cut(image, image_size, what, crop, box)[0]

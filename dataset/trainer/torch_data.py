@@ -34,8 +34,12 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from ..object_crop import CropSpec, apply_crop
 from ..shard_reader import SplitIndex, augment, decode_image, preprocess, scan_split
 from ..taxonomy import Taxonomy
+
+#: a sample's box in its image (pixels, max exclusive: DESIGN.md, "Dataset")
+BOX_COLUMNS = ("bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max")
 
 
 class ShardRankingDataset(IterableDataset):
@@ -64,8 +68,12 @@ class ShardRankingDataset(IterableDataset):
         index: SplitIndex | None = None,
         shuffle_window: int = 8,
         subset: np.ndarray | None = None,
+        crop: CropSpec | None = None,
     ) -> None:
         super().__init__()
+        # the model's input cut to each sample's box (dataset.object_crop), before the
+        # train-time changes: the crop is what the model sees in use, the changes vary it
+        self.crop = crop if crop is not None else CropSpec()
         if shuffle_window < 1:
             raise ValueError(f"shuffle_window must be >= 1 row group, got {shuffle_window}")
         self.shuffle_window = int(shuffle_window)
@@ -164,9 +172,11 @@ class ShardRankingDataset(IterableDataset):
                         self.max_bytes_buffered,
                         sum(len(x) for c in cache.values() for x in c[0] if x),
                     )
-                blobs, paths, _ = cache[u]
+                blobs, paths, _, boxes = cache[u]
                 row = int(i - idx.unit_start[u])
                 rgb = decode_image(blobs[row], what=f"sample {idx.sample_ids[i]!r} ({paths})")
+                if boxes is not None:
+                    rgb = apply_crop(rgb, self.crop, boxes[row])
                 if self.train_transforms:
                     rgb = augment(rgb, np.random.default_rng([self.seed, self.epoch, int(i)]))
                 images.append(preprocess(rgb, self.image_size))
@@ -187,14 +197,16 @@ class ShardRankingDataset(IterableDataset):
                 "global_size": gsize,
             }
 
-    def _read_unit(self, u: int, files: dict) -> tuple[list, str, list]:
+    def _read_unit(self, u: int, files: dict) -> tuple[list, str, list, np.ndarray | None]:
         si, rg, _ = self.index.units[u]
         if si not in files:
             files[si] = pq.ParquetFile(self.index.shards[si])
-        t = files[si].read_row_group(rg, columns=["image", "object_id"])
+        cols = ["image", "object_id", *(BOX_COLUMNS if self.crop.active else ())]
+        t = files[si].read_row_group(rg, columns=cols)
         blobs = t.column("image").combine_chunks().field("bytes").to_pylist()
         where = f"{self.index.shards[si].name} row group {rg}"
-        return blobs, where, t.column("object_id").to_pylist()
+        boxes = np.stack([t.column(c).to_numpy() for c in BOX_COLUMNS], axis=1) if self.crop.active else None
+        return blobs, where, t.column("object_id").to_pylist(), boxes
 
 
 def make_loader(dataset: ShardRankingDataset, workers: int = 0, pin_memory: bool = False) -> DataLoader:

@@ -43,6 +43,7 @@ from tqdm import tqdm
 
 from .. import plackett_luce as pl
 from ..folder import dataset_fingerprint, open_info, taxonomy_of
+from ..object_crop import CropSpec
 from ..ranking import average_overlap_chance
 from ..shard_reader import scan_split
 from ..taxonomy import Taxonomy
@@ -262,16 +263,17 @@ def load_data(cfg: TrainConfig, rank: int, world: int) -> RunData:
     val_index = scan_split(data, val_split, tax) if val_split else None
     subset = (None if cfg.train_objects is None else
               samples_of_objects(train_index.sample_ids, cfg.train_objects, cfg.seed))
+    crop = CropSpec(cfg.crop, cfg.crop_margin)
     train_ds = ShardRankingDataset(
         data, cfg.train_split, batch_size=cfg.batch_size, image_size=cfg.image_size,
         shuffle=True, train_transforms=cfg.augment, seed=cfg.seed, rank=rank,
-        world_size=world, index=train_index, subset=subset,
+        world_size=world, index=train_index, subset=subset, crop=crop,
     )
     if len(train_ds) == 0:
         raise ValueError(f"split {cfg.train_split!r} has {train_index.n_samples} samples: fewer "
                          f"than one batch per process; lower --batch-size")
     val_ds = (ShardRankingDataset(data, val_split, batch_size=cfg.batch_size,
-                                  image_size=cfg.image_size, index=val_index)
+                                  image_size=cfg.image_size, index=val_index, crop=crop)
               if val_index is not None else None)
     return RunData(data, tax, fingerprint, train_ds, val_ds)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 
+from dataset.object_crop import CROPS
 from dataset.trainer.config import (
     BACKBONES,
     COLOURS,
@@ -36,6 +37,9 @@ HELP = {
     "confound it with shape)",
     "standardize": "give each input image mean 0 and sd 1 inside the model (the background's "
     "brightness and noise cannot decide)",
+    "crop": "the network's input: the whole picture, or box: the square around the object's box "
+    "(the dataset's bbox columns; in use, the segmenter's), so every shape comes at one scale",
+    "crop_margin": "box crop: the square's side as a multiple of the box's longer side",
     "batch_size": "per process",
     "weight_decay": "L2 coefficient",
     "schedule": "learning rate per step: constant, or cosine (linear warm-up, then half a "
@@ -66,7 +70,7 @@ HELP = {
 }
 FLAGS = {"progress": "--quiet"}
 CHOICES = {"head": HEADS, "colour": COLOURS, "optimizer": OPTIMIZERS, "schedule": SCHEDULES,
-           "target": TARGETS}
+           "target": TARGETS, "crop": CROPS}
 
 
 def register(subparsers) -> None:

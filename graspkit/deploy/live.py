@@ -36,7 +36,7 @@ from acquisition.config import DevicesConfig, load_config
 from acquisition.devices.base import Device, DeviceError, Frame, FrameSource, host_now_ns
 from acquisition.factory import build_device
 from dataset.taxonomy import Taxonomy
-from dataset.trainer.predictor import frame_input, open_model
+from dataset.trainer.predictor import frame_input_cut, open_model
 from dataset.trial_files import device_topic
 
 from .config import LivePredictConfig
@@ -293,7 +293,9 @@ def run_live(model_path: str | Path, cfg: LivePredictConfig, *, hooks: Sequence[
                         break
                     continue
                 stats.seen(f.host_ns, stale=False)
-                x = frame_input(f.data, size, what=f"{cam_name} frame {f.seq}")
+                x, how = frame_input_cut(f.data, size, what=f"{cam_name} frame {f.seq}", crop=model.crop)
+                if how.get("why"):  # a box model, and no object the segmenter trusts in this frame
+                    stats.whole_frames += 1
                 t1 = host_now_ns()
                 s = np.asarray(model.log_worths(x), dtype=np.float64)[0]
                 ready = host_now_ns()

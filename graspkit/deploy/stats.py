@@ -25,6 +25,7 @@ class LiveStats:
     camera_fps: float = 0.0  # the devices file's nominal rate (0: unknown)
     predicted: int = 0
     stale: int = 0  # frames taken from the camera but skipped for a newer one
+    whole_frames: int = 0  # a box model's frames in which no object box was found (seen whole)
     latency_ms: list[float] = field(default_factory=list)  # receipt -> probabilities
     inference_ms: list[float] = field(default_factory=list)
     age_ms: list[float] = field(default_factory=list)  # capture estimate -> probabilities
@@ -70,6 +71,7 @@ class LiveStats:
             "frames_stale_skipped": self.stale,
             "frames_dropped_by_device_queue": int(device_dropped),
             "frames_lost_by_camera": int(camera_lost),
+            "frames_without_object_box": self.whole_frames,
             "frame_interval_ms": None if interval is None else round(interval, 3),
             "predictions_per_s": round(self.predicted / seconds, 3) if seconds > 0 else None,
             "latency_ms_p50": _r(p50), "latency_ms_p99": _r(p99), "latency_ms_max": _r(max(self.latency_ms, default=None)),
@@ -118,4 +120,8 @@ def format_summary(s: dict) -> str:
         f"{ms(s['frame_interval_ms'])}",
         s["verdict"],
     ]
+    if s.get("frames_without_object_box"):
+        lines.append(f"{s['frames_without_object_box']} of {s['frames_predicted']} frames showed no object the "
+                     "segmenter trusts (it expects the study's black curtain): the model saw them whole, at "
+                     "another scale than it learned")
     return "\n".join(lines)
