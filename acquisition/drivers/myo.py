@@ -360,8 +360,15 @@ class MyoArmband(BiosignalSource):
                     self._battery.note(None, self._clock())
 
     async def _notify(self, client, uuid: str, callback, what: str) -> None:
+        # BlueZ: StartNotify, never AcquireNotify. StartNotify hands every notification of
+        # every characteristic over as one stream of D-Bus signals, each sent as it arrives
+        # (gatt-client.c flushes the Value change at once), so the callbacks come in the
+        # link's order; AcquireNotify gives each characteristic a socket of its own, and which
+        # socket the event loop reads first decides the order. The IMU is numbered from where
+        # its packets sit among the EMG's (acquisition.sync.order), so the order is data.
+        # (bleak's default since 3.0.2; said here so that no default can change it.)
         try:
-            await client.start_notify(uuid, callback)
+            await client.start_notify(uuid, callback, bluez={"use_start_notify": True})
         except Exception as exc:
             hint = ("the armband does not offer it (not a MYO, or a stale GATT cache: "
                     "`bluetoothctl remove <address>`)" if _char_missing(exc) else

@@ -208,6 +208,7 @@ class FakeMyoPeripheral:
         # host-stack failures: connect() raises this text; start_notify() refuses these uuids
         self.refuse_connect: str | None = None
         self.refuse_notify: set[str] = set()
+        self.subscriptions: dict[str, dict] = {}  # uuid -> the BlueZ arguments it was subscribed with
         self.mute = False  # notifications accepted but nothing is ever sent (mode not applied)
         self.vibration_log: list[tuple[float, float]] = []  # (motor start, stop), loop time
         self._client: FakeBleakClient | None = None
@@ -392,6 +393,10 @@ class FakeBleakClient:
             raise _bleak_error(f"Characteristic {uuid} was not found!")
         if uuid in self._dev.refuse_notify:
             raise _bleak_error("[org.bluez.Error.NotPermitted] Notify acquired")
+        # how the client subscribed (BlueZ: StartNotify, one ordered stream of D-Bus signals, or
+        # AcquireNotify, a socket per characteristic whose order across them the host decides);
+        # this fake delivers in the link's order either way, so a test checks what was asked
+        self._dev.subscriptions[uuid] = dict(kwargs.get("bluez") or {})
         self._callbacks[uuid] = callback
 
     async def stop_notify(self, char_specifier) -> None:

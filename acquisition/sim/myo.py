@@ -69,7 +69,7 @@ class MyoSimParams:
     # probability per packet, its length uniform in ``loss_burst_len`` (inclusive)
     loss_burst: float = 0.0
     loss_burst_len: tuple[int, int] = (2, 12)
-    burst_spacing_us: float = 20.0  # receipt spacing of a stall's backlog
+    burst_spacing_us: float = 20.0  # the host's hand-over of one notification: the least time between two receipts
     # the battery: its level at connect and how fast streaming drains it (assumed: a MYO streams
     # raw EMG for about six hours from full); read on the driver's schedule, never more often
     battery_percent: float = 87.0
@@ -218,6 +218,14 @@ def _host_side(receipts: list[np.ndarray], p: MyoSimParams, rng, t0_ns: int,
             t[m] = b + np.arange(int(m.sum())) * p.burst_spacing_us * 1e3
             t = np.maximum.accumulate(t)
             at = b + rng.exponential(p.stall_every_s) * 1e9
+    # one callback at a time, each stamped as it starts: a notification that reached the host
+    # while the one before was still being handed over waits for it, so no two receipts are
+    # the same instant and their order is the link's (what the driver's subscription gets:
+    # BlueZ emits each notification's PropertiesChanged at once, in arrival order, and the
+    # callbacks run one by one on the event loop). ``burst_spacing_us`` is that hand-over time,
+    # the rate at which a stall's backlog comes too.
+    gap = p.burst_spacing_us * 1e3 * np.arange(t.size)
+    t = np.maximum.accumulate(t - gap) + gap
     out = [np.full(r.size, -1, dtype=np.int64) for r in receipts]
     for k in range(len(receipts)):
         m = src == k

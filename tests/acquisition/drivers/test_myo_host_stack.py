@@ -127,6 +127,16 @@ def test_refused_subscription_names_the_host_stack(bands, no_system_bus):
         band.connect()
 
 
+def test_data_is_subscribed_as_one_ordered_stream(bands, no_system_bus):
+    """BlueZ's StartNotify (D-Bus signals in arrival order), not AcquireNotify (a socket per
+    characteristic): the IMU's numbering reads where its packets sit among the EMG's."""
+    dev = FakeMyoPeripheral()
+    band = bands(dev)
+    band.connect()
+    for uuid in (*mp.EMG_DATA_CHARS, mp.IMU_DATA_CHAR):
+        assert dev.subscriptions[uuid] == {"use_start_notify": True}
+
+
 def test_silent_armband_fails_connect_instead_of_recording_nothing(bands, no_system_bus):
     dev = FakeMyoPeripheral()
     dev.mute = True

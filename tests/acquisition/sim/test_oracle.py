@@ -33,19 +33,35 @@ def test_imu_lost_hook_is_off_by_default_and_replaces_only_the_mask():
         simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m[:-1])
 
 
-def test_a_loss_moved_within_one_connection_event_cannot_be_seen():
-    """On a 30 ms grid, lost IMU packet 101 or 102 (all else equal): the host receives the
-    same on both streams, so the bound is below 1 by half a packet (101 or 100: not)."""
+def test_a_loss_moved_within_one_connection_event_shows_in_the_arrival_order():
+    """On a 30 ms grid IMU packets 101 and 102 ride one connection event, but the EMG packets
+    that became ready between them (2k and 2k + 1, between IMU k and k + 1) ride it too, in
+    the armband's queue order, and the host stamps every callback as it comes: which of the
+    two was lost shows in where the received one sits among them."""
     a = simulate_myo(3, GRID_30, seed=0, t0_ns=T0)
     assert np.flatnonzero(a.imu_lost).tolist() == [101, 105, 132]
-    for dst, same in ((102, True), (100, False)):
+    for dst in (100, 102):
         m = a.imu_lost.copy()
         m[101], m[dst] = False, True
-        assert _same_receipts(a, simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m)) == same
-    assert imu_swap_ties(3, GRID_30, seed=0, t0_ns=T0) == {101: 2}
+        assert not _same_receipts(a, simulate_myo(3, GRID_30, seed=0, t0_ns=T0, imu_lost=m))
+    assert imu_swap_ties(3, GRID_30, seed=0, t0_ns=T0) == {}
+    assert imu_swap_bound(3, GRID_30, seed=0, t0_ns=T0) == 1.0
+
+
+def test_a_loss_with_no_emg_packet_between_cannot_be_seen():
+    """With 20 % loss, seed 0 loses IMU 127 and the two EMG packets that became ready
+    between IMU 127 and 128 (254, 255): moving the loss to 128 leaves the host's receipts
+    the same on both streams, so the bound is below 1 by half a packet."""
+    p = MyoSimParams(quantised=True, conn_interval_ms=30.0, max_per_event=8, loss=0.2)
+    a = simulate_myo(3, p, seed=0, t0_ns=T0)
+    assert a.imu_lost[127] and not a.imu_lost[126] and not a.imu_lost[128]
+    assert a.emg_lost[254] and a.emg_lost[255] and not a.emg_lost[253] and not a.emg_lost[256]
+    m = a.imu_lost.copy()
+    m[127], m[128] = False, True
+    assert _same_receipts(a, simulate_myo(3, p, seed=0, t0_ns=T0, imu_lost=m))
+    assert imu_swap_ties(3, p, seed=0, t0_ns=T0) == {127: 2}
     n = int((a.imu_receipt_ns >= 0).sum())
-    bound = imu_swap_bound(3, GRID_30, seed=0, t0_ns=T0)
-    assert bound == pytest.approx(1 - 0.5 / n) and bound < 1
+    assert imu_swap_bound(3, p, seed=0, t0_ns=T0) == pytest.approx(1 - 0.5 / n)
 
 
 def test_a_loss_whose_move_changes_the_receipts_keeps_the_bound_at_one():
