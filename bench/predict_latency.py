@@ -2,10 +2,13 @@
 
     python bench/predict_latency.py [--backbones mobilenet_v3_small,resnet18,tiny] [--image-size 224]
                                     [--frame-size 640x480] [--frames 200] [--quick] [--json out.json]
+                                    [--crop box]
 
 What is timed is what ``graspkit predict MODEL --live`` does per frame: decode a camera JPEG
 (640x480 unless ``--frame-size``), preprocess it as the trainer does, run the model, softmax
-(:func:`dataset.trainer.predictor.frame_input` + the model). Per backbone (random weights:
+(:func:`dataset.trainer.predictor.frame_input` + the model); with ``--crop box`` (a model trained
+with ``--crop box``, the demo's) also find the object with the segmenter and cut its square, on
+frames of an object on a black curtain (what the segmenter expects). Per backbone (random weights:
 the time does not depend on them) three runtimes: torch eager, ONNX Runtime on the exported
 file (the whole GraspNet forward, as ``graspkit export`` writes it) and ONNX Runtime on its
 static int8 copy; each on one CPU thread and on all of them. On a machine with CUDA, torch
@@ -34,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from dataset.object_crop import CROPS, CropSpec  # noqa: E402
 from dataset.plackett_luce import top1_probabilities  # noqa: E402
 from dataset.taxonomy import DEFAULT_TAXONOMY  # noqa: E402
 from dataset.trainer.predictor import frame_input  # noqa: E402
@@ -41,11 +45,14 @@ from dataset.trainer.predictor import frame_input  # noqa: E402
 GOAL_BACKBONE, GOAL_MS = "mobilenet_v3_small", 15.0
 
 
-def camera_frames(n: int, size=(640, 480), seed: int = 0) -> list[bytes]:
-    """``n`` distinct JPEGs like a palm camera's: an object on a textured background."""
+def camera_frames(n: int, size=(640, 480), seed: int = 0, curtain: bool = False) -> list[bytes]:
+    """``n`` distinct JPEGs like a palm camera's: an object on a textured background (or, with
+    ``curtain``, on the study's black curtain)."""
     rng = np.random.default_rng(seed)
     w, h = size
     base = cv2.GaussianBlur(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), (0, 0), 2)
+    if curtain:
+        base = (base // 16).astype(np.uint8)
     out = []
     for i in range(n):
         img = np.roll(base, 7 * i, axis=1).copy()
@@ -114,12 +121,12 @@ def build(backbone: str, size: int, tmp: Path, all_threads: int, calib: np.ndarr
     return out
 
 
-def measure(cfg: Config, frames: list[bytes], size: int, k: int, start: int) -> None:
+def measure(cfg: Config, frames: list[bytes], size: int, k: int, start: int, crop: CropSpec | None = None) -> None:
     set_threads(cfg.threads)
     for j in range(k):
         jpeg = frames[(start + j) % len(frames)]
         c0, t0 = time.process_time(), time.perf_counter()
-        x = frame_input(jpeg, size)
+        x = frame_input(jpeg, size, crop=crop)
         t1 = time.perf_counter()
         top1_probabilities(cfg.run(x))
         t2, c2 = time.perf_counter(), time.process_time()
@@ -138,14 +145,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fps", type=float, default=30.0, help="the camera's rate: its frame interval is the budget")
     ap.add_argument("--quick", action="store_true", help="mobilenet_v3_small and tiny, 60 frames")
     ap.add_argument("--json", help="also write the rows here")
+    ap.add_argument("--crop", default="none", choices=CROPS,
+                    help="box: find the object (the segmenter) and cut its square first, as for a --crop box model")
     a = ap.parse_args(argv)
     backbones = ["mobilenet_v3_small", "tiny"] if a.quick else [b.strip() for b in a.backbones.split(",") if b.strip()]
     n_frames = 60 if a.quick else a.frames
     all_threads = os.cpu_count() or 1
     size = a.image_size
     w, h = (int(v) for v in a.frame_size.lower().split("x"))
-    frames = camera_frames(30, (w, h))
-    calib = np.concatenate([frame_input(f, size) for f in frames[:16]])
+    crop = CropSpec(a.crop)
+    frames = camera_frames(30, (w, h), curtain=crop.active)
+    calib = np.concatenate([frame_input(f, size, crop=crop) for f in frames[:16]])
     configs: list[Config] = []
     with tempfile.TemporaryDirectory() as tmp:
         for b in backbones:
@@ -153,14 +163,14 @@ def main(argv: list[str] | None = None) -> int:
             configs += build(b, size, Path(tmp), all_threads, calib)
             print(f"exported {b} (float + int8) in {time.perf_counter() - t:.0f} s", file=sys.stderr)
         for c in configs:  # warm-up: first calls allocate, pick kernels
-            measure(c, frames, size, 5, 0)
+            measure(c, frames, size, 5, 0, crop)
             c.lat_ms.clear()
             c.model_ms.clear()
             c.cpu_ms.clear()
         per_round = max(1, n_frames // a.rounds)
         for r in range(a.rounds):
             for c in configs:
-                measure(c, frames, size, per_round, r * per_round)
+                measure(c, frames, size, per_round, r * per_round, crop)
     interval = 1000.0 / a.fps
     base = {c.backbone: float(np.percentile(c.lat_ms, 50)) for c in configs if c.runtime == "torch" and c.threads == 1}
     rows = []
@@ -171,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
                      "cpu_ms": float(np.mean(c.cpu_ms)), "frames_per_s": 1000.0 / float(np.mean(c.lat_ms)), "x_base": base[c.backbone] / p50,
                      "fits": p99 < interval, "frames": len(c.lat_ms)})
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"frame -> probabilities, {size} px input, {w}x{h} JPEG frames, {rows[0]['frames']} frames per row, "
+    print(f"frame -> probabilities, {size} px input, {w}x{h} JPEG frames"
+          f"{', the object found and cut to its box' if crop.active else ''}, {rows[0]['frames']} frames per row, "
           f"{all_threads} CPU threads, load average {load:.1f}; camera {a.fps:g} fps = {interval:.1f} ms")
     print(f"{'backbone':<19} {'runtime':<10} {'thr':>3} {'p50 ms':>8} {'p99 ms':>8} {'model p50':>9} "
           f"{'CPU ms':>7} {'frames/s':>8} {'x base':>7} {'fits':>5}")
