@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..object_crop import CropSpec, square_around
 from ..taxonomy import Taxonomy
 from .run_files import read_metrics, read_run_json
 
@@ -135,6 +136,7 @@ def plot_samples(
     taxonomy: Taxonomy,
     path: str | Path,
     titles: list[str] | None = None,
+    caption: str | None = None,
 ) -> Path:
     """Each row: the photo, then P(first) per grasp, model beside labellers."""
     plt = _plt()
@@ -158,13 +160,17 @@ def plot_samples(
         if i == 0:
             b.legend(fontsize=7, loc="lower right")
     axes[-1][1].set_xlabel("probability of being the best grasp")
+    if caption:
+        fig.suptitle(caption, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 
 
-def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarray]:
+def _images_by_id(data: Path, split: str, ids: list[str], crop=None) -> dict[str, np.ndarray]:
+    """The samples' pictures; with a box ``crop`` (:class:`~dataset.object_crop.CropSpec`) the
+    square the model saw is outlined on each, so the figure shows what it was shown."""
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
@@ -175,12 +181,25 @@ def _images_by_id(data: Path, split: str, ids: list[str]) -> dict[str, np.ndarra
     want = set(ids)
     out: dict[str, np.ndarray] = {}
     for shard in list_shards(data, split):
-        t = pq.read_table(shard, columns=["sample_id", "image"])
+        boxes = ["bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max"] if crop is not None and crop.active else []
+        t = pq.read_table(shard, columns=["sample_id", "image", *boxes])
         t = t.filter(pc.is_in(t.column("sample_id"), value_set=pa.array(sorted(want))))
-        for sid, img in zip(t.column("sample_id").to_pylist(), t.column("image").to_pylist(), strict=True):
-            out[sid] = decode_image(img["bytes"], what=f"sample {sid}")
+        for r in t.to_pylist():
+            img = decode_image(r["image"]["bytes"], what=f"sample {r['sample_id']}")
+            if boxes:
+                img = _outline_square(img, square_around([r[c] for c in boxes], crop.margin, crop.min_side))
+            out[r["sample_id"]] = img
         if len(out) == len(want):
             break
+    return out
+
+
+def _outline_square(img: np.ndarray, square: tuple[int, int, int]) -> np.ndarray:
+    import cv2
+
+    x0, y0, side = square
+    out = np.ascontiguousarray(img).copy()
+    cv2.rectangle(out, (x0, y0), (x0 + side - 1, y0 + side - 1), (255, 220, 0), 1)
     return out
 
 
@@ -205,7 +224,8 @@ def write_run_plots(run_dir: str | Path, split: str = "test", n_samples: int = 6
         tax = Taxonomy.from_dict(run["taxonomy"])
         rng = np.random.default_rng(seed)
         pick = np.sort(rng.choice(len(ids), size=min(n_samples, len(ids)), replace=False))
-        imgs = _images_by_id(Path(metrics["data"]), split, [ids[i] for i in pick])
+        crop = CropSpec.from_config(run.get("config"))
+        imgs = _images_by_id(Path(metrics["data"]), split, [ids[i] for i in pick], crop)
         pick = [i for i in pick if ids[i] in imgs]
         freq = np.zeros((len(pick), tax.n))
         for j, i in enumerate(pick):
@@ -213,5 +233,7 @@ def write_run_plots(run_dir: str | Path, split: str = "test", n_samples: int = 6
             freq[j] = np.bincount(firsts, minlength=tax.n) / len(firsts)
         written.append(plot_samples(
             [imgs[ids[i]] for i in pick], pl.top1_probabilities(scores[pick]), freq, tax,
-            plots / f"samples_{split}.png", titles=[ids[i] for i in pick]))
+            plots / f"samples_{split}.png",
+            titles=[ids[i] for i in pick],
+            caption="yellow: the square around the object's box, what the model sees" if crop.active else None))
     return written

@@ -151,3 +151,15 @@ def test_an_exported_box_model_carries_its_crop(crop_run, tmp_path):
     photo, _ = _curtain_photo(tmp_path)
     a, b = predict(run, [photo])[0], predict(res.path, [photo])[0]
     assert a["input"] == b["input"] and b["scores"] == pytest.approx(a["scores"], abs=1e-4)
+
+
+def test_sample_figures_outline_the_square_the_model_sees(crop_run):
+    from dataset.trainer.plots import _images_by_id
+
+    _, data = crop_run
+    sid = pq.read_table(sorted((data / "data").glob("test-*.parquet"))[0], columns=["sample_id"]).column(0)[0].as_py()
+    plain = _images_by_id(data, "test", [sid])[sid]
+    drawn = _images_by_id(data, "test", [sid], CropSpec("box", 1.1))[sid]
+    x0, y0, side = square_around((6, 6, 42, 42), 1.1)
+    assert tuple(drawn[y0 + side // 2, max(x0, 0)]) == (255, 220, 0)  # the square's left edge
+    assert not np.array_equal(plain, drawn) and plain.shape == drawn.shape
