@@ -9,6 +9,7 @@ import numpy as np
 
 from dataset.clock_model import ClockModel, Gap
 
+from .joint import spread_by_partner
 from .lines import (
     DEFAULT_MAX_GAP_S,
     DRIFT_PRIOR_PPM,
@@ -80,6 +81,7 @@ class OnlineClock:
         # another clock of the same device sampled on the same crystal (the IMU's EMG: one
         # IMU packet per ``ref_ratio`` EMG packets): its arrival order bounds this stream's
         # indices in the offline refit (:func:`renumber`'s ``ref``)
+        self._followers: list[OnlineClock] = []  # the clocks whose ``ref`` this one is
         self.ref: OnlineClock | None = None
         self.ref_ratio = 2
         self._final: tuple[int, tuple[ClockModel, np.ndarray]] | None = None
@@ -115,6 +117,21 @@ class OnlineClock:
         self._brk: list[tuple[int, float, float]] = []  # (position, ref before, ref after)
         self._order: tuple[int, float] | None = None  # (c, slack) of the current segment
         self._pushed_in_seg = 1
+
+    @property
+    def ref(self) -> OnlineClock | None:
+        return self._ref
+
+    @ref.setter
+    def ref(self, clock: OnlineClock | None) -> None:
+        # the ref learns who follows it: the follower's arrival order places the ref's hidden
+        # runs in its offline refit (:func:`spread_by_partner`), as the ref's bounds the follower's
+        old = getattr(self, "_ref", None)
+        if old is not None and self in old._followers:
+            old._followers.remove(self)
+        self._ref = clock
+        if clock is not None and self not in clock._followers:
+            clock._followers.append(self)
 
     def _numbering(self, first_index: int) -> FixedLagNumbering:
         return FixedLagNumbering(first_index, self.hold, self.modulus, self._max_late, self.costs,
@@ -409,7 +426,8 @@ class OnlineClock:
         Without a counter the whole trial is renumbered (:func:`renumber`), so the indices
         may differ from those written online; the model's ``renumbered`` lists where.
         With a ``ref`` clock its offline numbering bounds this one's (arrival order)."""
-        if self._final is not None and self._final[0] == self.n_received:
+        key = (self.n_received, *(f.n_received for f in self._followers))
+        if self._final is not None and self._final[0] == key:
             return self._final[1]
         self.settle()
         t = np.asarray(self._t, dtype=np.int64)
@@ -422,6 +440,13 @@ class OnlineClock:
             if self.ref is not None and self.ref.n_received >= 2:
                 ref = (np.asarray(self.ref._t, dtype=np.int64), self.ref.final_model()[1], self.ref_ratio)
             idx = renumber(t, online, seg, self.rate_hz, phase, self.modulus, self.costs, ref=ref)
+            if self.modulus:
+                for f in self._followers:  # the IMU's order places the EMG's hidden runs
+                    if f.n_received >= 8:
+                        f.settle()
+                        idx = spread_by_partner(idx, t, seg, np.asarray(f._t, dtype=np.int64),
+                                                np.asarray(f._idx, dtype=np.int64), f.ref_ratio,
+                                                self.modulus, self.costs)
         else:
             idx = online
         gaps = gaps_from_indices(self.stream, idx, t, seg, "lost" if self.seq_free else "dropped")
@@ -432,7 +457,7 @@ class OnlineClock:
         segments = fit_segments(idx, t, seg, self.period, periods) if len(idx) else []
         model = model_from_fit(self.stream, self.rate_hz, idx, t, seg, segments, self.latency_ns, gaps)
         model.renumbered = renumber_points(online, idx)
-        self._final = (self.n_received, (model, idx))
+        self._final = (key, (model, idx))
         return model, idx
 
 
