@@ -23,9 +23,6 @@ Pure arithmetic on arrays.
 
 from __future__ import annotations
 
-from itertools import combinations_with_replacement
-from math import comb
-
 import numpy as np
 
 from .numbering import DEFAULT_COSTS, NumberingCosts, loss_cost
@@ -51,41 +48,79 @@ def clumps(t_ns, clump_ns: float) -> list[tuple[int, int]]:
     return out
 
 
-def partner_cost(lo: np.ndarray, hi: np.ndarray, k_before: int, k_after: int,
-                 costs: NumberingCosts = DEFAULT_COSTS) -> float:
-    """The cheapest increasing numbering of ``len(lo)`` packets strictly between indices
-    ``k_before`` and ``k_after``: order cost (``order_weight`` per period outside each packet's
-    ``[lo, hi]``) plus the loss costs of its gaps (a small Viterbi over how many were lost
-    before each packet)."""
-    n = lo.size
-    lost = k_after - k_before - 1 - n
-    if n == 0:
-        return float(loss_cost(np.array([lost]), costs)[0]) if lost >= 0 else np.inf
-    if lost < 0:
-        return np.inf
-    o = np.arange(lost + 1)
-    step = loss_cost(o[None, :] - o[:, None], costs)  # step[i, j]: from offset i to j (inf if j < i)
-
-    def outside(j: int) -> np.ndarray:
-        k = (k_before + 1 + j + o).astype(np.float64)
-        return costs.order_weight * (np.maximum(lo[j] - k, 0.0) + np.maximum(k - hi[j], 0.0))
-
-    cost = loss_cost(o, costs) + outside(0)
-    for j in range(1, n):
-        cost = np.min(cost[:, None] + step, axis=0) + outside(j)
-    return float(np.min(cost + loss_cost(lost - o, costs)))
+def _best_spread(rho: np.ndarray, hidden: int, base_b: np.ndarray, at_gap: list[list[int]], lo_off: float,
+                 hi_off: float, k_before: int, k_after: int, n_in: int, ratio: int, modulus: int,
+                 costs: NumberingCosts, fixed: np.ndarray | None = None) -> tuple[float, np.ndarray | None]:
+    """The cheapest spread of ``hidden`` quanta over the delivery's gaps, with the partner's
+    numbering, as one Viterbi over the gaps in order. State: (quanta placed so far ``q``,
+    partner packets lost so far ``o``). At gap ``g`` the spread adds ``m`` quanta (its loss
+    cost), then the partner packets that arrived in that gap are numbered: their EMG
+    neighbours' indices are ``base_b[g] + modulus * q`` and that plus ``1 + rho[g] + modulus * m``.
+    ``fixed``: the cost of that one spread. Returns (cost, quanta per gap)."""
+    L = k_after - k_before - 1 - n_in
+    if L < 0:
+        return np.inf, None
+    H, G = hidden, rho.size
+    o = np.arange(L + 1)
+    step = loss_cost(o[None, :] - o[:, None], costs)  # o -> o' (inf when o' < o)
+    V = np.full((H + 1, L + 1), np.inf)
+    V[0, 0] = 0.0
+    back = []
+    j_seen = 0
+    for g in range(G):
+        W = np.full((H + 1, L + 1), np.inf)
+        bq = np.zeros((H + 1, L + 1), dtype=np.int64)  # the (q, o) each state came from
+        bo = np.zeros((H + 1, L + 1), dtype=np.int64)
+        for q in range(H + 1):
+            if not np.isfinite(V[q]).any():
+                continue
+            for m in range(H - q + 1):
+                if fixed is not None and m != fixed[g]:
+                    continue
+                ce = float(loss_cost(np.array([rho[g] + modulus * m]), costs)[0])
+                cur = V[q] + ce
+                orig = o.copy()
+                e_b = base_b[g] + modulus * q
+                e_a = e_b + 1 + rho[g] + modulus * m
+                lo, hi = (e_b + lo_off) / ratio, (e_a + hi_off) / ratio
+                for j in at_gap[g]:
+                    k = (k_before + 1 + j + o).astype(np.float64)
+                    out = costs.order_weight * (np.maximum(lo - k, 0.0) + np.maximum(k - hi, 0.0))
+                    tot = cur[:, None] + step
+                    arg = np.argmin(tot, axis=0)
+                    cur = tot[arg, o] + out
+                    orig = orig[arg]
+                better = cur < W[q + m]
+                W[q + m] = np.where(better, cur, W[q + m])
+                bq[q + m] = np.where(better, q, bq[q + m])
+                bo[q + m] = np.where(better, orig, bo[q + m])
+        j_seen += len(at_gap[g])
+        V = W
+        back.append((bq, bo))
+    if j_seen != n_in:
+        return np.inf, None
+    end = V[H] + loss_cost(L - o, costs)
+    ob = int(np.argmin(end))
+    if not np.isfinite(end[ob]):
+        return np.inf, None
+    m = np.zeros(G, dtype=np.int64)
+    q, ov = H, ob
+    for g in range(G - 1, -1, -1):
+        bq, bo = back[g]
+        qp, ov = int(bq[q, ov]), int(bo[q, ov])
+        m[g] = q - qp
+        q = qp
+    return float(end[ob]), m
 
 
 def spread_by_partner(idx, t_ns, seg, partner_t_ns, partner_idx, ratio: int = 2, modulus: int = 4,
-                      costs: NumberingCosts = DEFAULT_COSTS, max_hidden: int = 3,
-                      max_spreads: int = 6000) -> np.ndarray:
+                      costs: NumberingCosts = DEFAULT_COSTS, max_hidden: int = 6) -> np.ndarray:
     """``idx`` (a numbering of a phase stream, arrival order) with the hidden quanta of each
     delivery spread as its partner stream's arrival order says best (module doc).
 
     ``partner_t_ns``/``partner_idx``: the partner's receipts and a numbering of them (its own,
     from its receipt times: only the indices of the packets just outside each delivery are
-    trusted). Deliveries hiding more than ``max_hidden`` quanta, or with more than
-    ``max_spreads`` ways to spread them, keep their indices."""
+    trusted). Deliveries hiding more than ``max_hidden`` quanta keep their indices."""
     out = np.asarray(idx, dtype=np.int64).copy()
     t = np.asarray(t_ns, dtype=np.int64)
     seg = np.asarray(seg)
@@ -103,30 +138,25 @@ def spread_by_partner(idx, t_ns, seg, partner_t_ns, partner_idx, ratio: int = 2,
         d = np.diff(out[a:b + 1]) - 1
         hidden = int((d // modulus).sum())
         gaps = d.size
-        if hidden == 0 or hidden > max_hidden or comb(gaps + hidden - 1, hidden) > max_spreads:
+        if hidden == 0 or hidden > max_hidden:
             continue
         inside = np.flatnonzero((pt > t[a]) & (pt < t[b]))
         if inside.size == 0 or inside[0] == 0 or inside[-1] + 1 >= pt.size:
             continue
         k_before, k_after = int(pk[inside[0] - 1]), int(pk[inside[-1] + 1])
-        # each partner packet's EMG neighbours, as positions in this delivery (strictly before / after)
-        pos_b = np.searchsorted(t, pt[inside], side="left") - 1 - a
-        pos_a = np.searchsorted(t, pt[inside], side="right") - a
-        if pos_b.min() < 0 or pos_a.max() > gaps:
-            continue
+        # the gap each partner packet arrived in: after EMG packet a + g, before a + g + 1
+        at = np.searchsorted(t, pt[inside], side="left") - 1 - a
+        if at.min() < 0 or at.max() >= gaps or (np.searchsorted(t, pt[inside], side="right") - a - 1 != at).any():
+            continue  # a partner receipt tied with one of this stream's: no order there
+        at_gap: list[list[int]] = [[] for _ in range(gaps)]
+        for j, g in enumerate(at.tolist()):
+            at_gap[g].append(j)
         rho = d % modulus
-        best, best_cost, current = None, np.inf, None
-        for spread in combinations_with_replacement(range(gaps), hidden):
-            m = np.bincount(np.asarray(spread, dtype=np.int64), minlength=gaps)
-            nd = rho + modulus * m
-            e = out[a] + np.concatenate([[0], np.cumsum(nd + 1)])
-            lo = (e[pos_b] + 1 - slack - c) / ratio
-            hi = (e[pos_a] + slack - c) / ratio
-            cost = float(loss_cost(nd, costs).sum()) + partner_cost(lo, hi, k_before, k_after, costs)
-            if np.array_equal(nd, d):
-                current = cost
-            if cost < best_cost - 1e-9:
-                best, best_cost = e, cost
-        if best is not None and current is not None and best_cost < current - 1e-9:
-            out[a:b + 1] = best
+        base_b = out[a] + np.arange(gaps) + np.concatenate([[0], np.cumsum(rho)[:-1]])
+        args = (rho, hidden, base_b, at_gap, 1 - slack - c, slack - c, k_before, k_after, inside.size,
+                ratio, modulus, costs)
+        now, _ = _best_spread(*args, fixed=d // modulus)
+        best, m = _best_spread(*args)
+        if m is not None and best < now - 1e-9:
+            out[a + 1:b + 1] = out[a] + np.cumsum(rho + modulus * m + 1)
     return out

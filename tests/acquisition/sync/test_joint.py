@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from acquisition.sync.joint import clumps, partner_cost, spread_by_partner
-from acquisition.sync.numbering import DEFAULT_COSTS, centre_hidden_runs
+from acquisition.sync.joint import clumps, spread_by_partner
+from acquisition.sync.numbering import centre_hidden_runs
 
 EMG_NS, IMU_NS = 10_000_000, 20_000_000
 
@@ -66,13 +65,19 @@ def test_an_imu_loss_of_its_own_is_not_mistaken_for_the_emg_run():
     assert np.array_equal(spread_by_partner(path, et, seg, it, ii), ei)
 
 
-def test_partner_cost_is_the_cheapest_numbering_between_its_neighbours():
-    lo, hi = np.array([11.0, 12.0, 13.0]), np.array([11.0, 12.0, 13.0])
-    assert partner_cost(lo, hi, 10, 14) == 0.0  # fits exactly, nothing lost
-    assert partner_cost(lo, hi, 10, 15) == pytest.approx(DEFAULT_COSTS.loss_one)  # one lost, at the end
-    # the bounds say the second packet is 13: the loss goes between the first two
-    assert partner_cost(np.array([11.0, 13.0]), np.array([11.0, 13.0]), 10, 14) == pytest.approx(DEFAULT_COSTS.loss_one)
-    assert partner_cost(lo, hi, 10, 13) == np.inf  # three packets cannot fit between 10 and 13
+def test_three_hidden_quanta_beside_a_single_loss():
+    """A run of 12 (three quanta, phase-blind) and a single loss (phase-pinned) in one backlog,
+    as all combined seed 1 had: the EMG alone merges them or centres the 12; the IMU splits them."""
+    lost = set(range(110, 122)) | {140}
+    et, ei, it, ii = armband(lost_emg=lost)
+    seg = np.zeros(et.size, dtype=np.int64)
+    merged = ei.copy()
+    p140 = int(np.searchsorted(ei, 141))  # first packet after the single loss
+    p110 = int(np.searchsorted(ei, 122))  # first packet after the run of 12
+    merged[p110:p140] -= 12  # the 12 moved onto the single loss: a run of 13 there
+    assert (np.diff(merged) - 1).max() == 13
+    assert np.array_equal(spread_by_partner(merged, et, seg, it, ii), ei)
+    assert np.array_equal(spread_by_partner(centre_hidden_runs(ei, et, modulus=4), et, seg, it, ii), ei)
 
 
 def test_clumps_are_runs_of_close_receipts():
