@@ -29,7 +29,10 @@ handed only what the host can know of a backlog's hidden runs
 (:func:`acquisition.sim.oracle.unidentifiable_by_phase`: every spread of the hidden
 multiples of four over its gaps, a pinned gap's included, weighted by the loss model). A
 row whose oracle is below 99.9 % cannot meet the index goal by any method working from
-those receipts.
+those receipts. Both EMG bounds read the EMG's receipts alone: the stored model also reads
+where the IMU's packets sit among them (:func:`acquisition.sync.joint.spread_by_partner`),
+which places hidden runs those bounds count as lost, so for the stored EMG they bound
+nothing (the online numbering does not read the IMU).
 
     .venv/bin/python bench/sync.py [--seconds 60] [--seeds 2] [--first-seed 0] [--only NAME]
 """
@@ -199,8 +202,10 @@ def main() -> None:
                     marks.append("-")
                     continue
                 p99, on_idx, lost, lost_true = res[(stream, k)]
-                # without the oracle (--online-only) the index goal is 99.9 % for every row
-                marks.append(verdict(p99, on_idx, lost / max(lost_true, 1), 1.0 if orc is None else orc,
+                # without the oracle (--online-only) the index goal is 99.9 % for every row; the
+                # stored EMG reads the IMU's order, which the EMG oracles do not: 99.9 % for it too
+                bounded = orc is not None and not (stream == "emg" and k == "offline")
+                marks.append(verdict(p99, on_idx, lost / max(lost_true, 1), orc if bounded else 1.0,
                                      goal, bound if k == "online" else None))
                 cells.append(f"{p99:>13.3f} {on_idx:>8.2%} {f'{lost}/{lost_true}':>9}")
             b = "-" if bound is None else f"{bound:.2f}"
