@@ -23,7 +23,8 @@ whole stream offline with the same numbering; its :class:`~dataset.clock_model.C
 
 One job per module. Pure arithmetic on arrays: :mod:`.lines` (the schedule line),
 :mod:`.numbering` (the cost model and the cheapest index path, causal and offline),
-:mod:`.order` (arrival-order bounds from another stream), :mod:`.renumber` (the offline
+:mod:`.order` (arrival-order bounds from another stream), :mod:`.joint` (the other way: the
+IMU's order placing the EMG's hidden runs in a backlog), :mod:`.renumber` (the offline
 renumbering), :mod:`.counters` (lost items from timestamps or a counter: every camera's
 and the MYO driver's counts), :mod:`.model` (the stored model), :mod:`.offline`
 (:func:`fit_stream`), :mod:`.flash` (the sync-flash check). State: :mod:`.online`
