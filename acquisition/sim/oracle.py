@@ -67,28 +67,15 @@ from math import comb
 import numpy as np
 
 from acquisition.sim.myo import MyoSimParams, MyoTrace, simulate_myo
+from acquisition.sync.numbering import deliveries as _deliveries
 
 CLUMP_NS = 250_000  # the numbering's ``clump_s``: receipts closer than this were one release
 
 
 def deliveries(r_ns, clump_ns: float = CLUMP_NS) -> list[tuple[int, int]]:
     """``(first, last)`` positions (inclusive, arrival order) of every delivery of two or
-    more packets."""
-    r = np.asarray(r_ns, dtype=np.int64)
-    if r.size < 2:
-        return []
-    close = np.diff(r) < clump_ns
-    out, k = [], 0
-    while k < close.size:
-        if close[k]:
-            e = k
-            while e < close.size and close[e]:
-                e += 1
-            out.append((k, e))
-            k = e
-        else:
-            k += 1
-    return out
+    more packets (the numbering's own :func:`acquisition.sync.numbering.deliveries`)."""
+    return _deliveries(r_ns, clump_ns)
 
 
 def unidentifiable(want, r_ns, modulus: int | None = None, clump_ns: float = CLUMP_NS) -> float:

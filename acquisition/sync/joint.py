@@ -25,27 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .numbering import DEFAULT_COSTS, NumberingCosts, loss_cost
+from .numbering import DEFAULT_COSTS, NumberingCosts, deliveries, loss_cost
 from .order import order_fit, ref_brackets
-
-
-def clumps(t_ns, clump_ns: float) -> list[tuple[int, int]]:
-    """``(first, last)`` positions (inclusive) of every run of receipts closer than ``clump_ns``."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    if t.size < 2:
-        return []
-    close = np.diff(t) < clump_ns
-    out, k = [], 0
-    while k < close.size:
-        if not close[k]:
-            k += 1
-            continue
-        e = k
-        while e < close.size and close[e]:
-            e += 1
-        out.append((k, e))
-        k = e
-    return out
 
 
 def _best_spread(rho: np.ndarray, hidden: int, base_b: np.ndarray, at_gap: list[list[int]], lo_off: float,
@@ -132,7 +113,7 @@ def spread_by_partner(idx, t_ns, seg, partner_t_ns, partner_idx, ratio: int = 2,
     c, slack = order_fit(pk, before, after, ratio)
     if not np.isfinite(slack):
         return out
-    for a, b in clumps(t, costs.clump_s * 1e9):
+    for a, b in deliveries(t, costs.clump_s * 1e9):
         if seg[a] != seg[b]:
             continue
         d = np.diff(out[a:b + 1]) - 1

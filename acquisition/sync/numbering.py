@@ -268,6 +268,27 @@ class FixedLagNumbering:
         return out
 
 
+def deliveries(t_ns, clump_ns: float) -> list[tuple[int, int]]:
+    """``(first, last)`` positions (inclusive, arrival order) of every run of two or more
+    receipts closer than ``clump_ns`` to the one before: one delivery (a connection event's
+    notifications, a stall's backlog)."""
+    t = np.asarray(t_ns, dtype=np.float64)
+    if t.size < 2:
+        return []
+    close = np.diff(t) < clump_ns
+    out, k = [], 0
+    while k < close.size:
+        if not close[k]:
+            k += 1
+            continue
+        e = k
+        while e < close.size and close[e]:
+            e += 1
+        out.append((k, e))
+        k = e
+    return out
+
+
 def centre_hidden_runs(idx: np.ndarray, t_ns: np.ndarray, modulus: int | None = None,
                        clump_s: float = DEFAULT_COSTS.clump_s) -> np.ndarray:
     """Move every lost run whose place inside a delivery cannot be seen to the middle of it.
@@ -280,20 +301,9 @@ def centre_hidden_runs(idx: np.ndarray, t_ns: np.ndarray, modulus: int | None = 
     wrong index (the median of the placements). ``R`` such runs go, in order, to the free
     gaps at ``(r + 1/2) F / R``. Indices outside deliveries and every run's length stay."""
     out = np.asarray(idx, dtype=np.int64).copy()
-    t = np.asarray(t_ns, dtype=np.float64)
     if out.size < 3:
         return out
-    close = np.diff(t) < clump_s * 1e9
-    k = 0
-    while k < close.size:
-        if not close[k]:
-            k += 1
-            continue
-        e = k
-        while e < close.size and close[e]:
-            e += 1
-        a, b = k, e  # packets a..b (inclusive) are one delivery
-        k = e
+    for a, b in deliveries(t_ns, clump_s * 1e9):
         d = np.diff(out[a:b + 1]) - 1
         movable = (d > 0) if not modulus else (d > 0) & (d % modulus == 0)
         if not movable.any():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from acquisition.sync.joint import clumps, spread_by_partner
-from acquisition.sync.numbering import centre_hidden_runs
+from acquisition.sync.joint import spread_by_partner
+from acquisition.sync.numbering import centre_hidden_runs, deliveries
 
 EMG_NS, IMU_NS = 10_000_000, 20_000_000
 
@@ -80,7 +80,7 @@ def test_three_hidden_quanta_beside_a_single_loss():
     assert np.array_equal(spread_by_partner(centre_hidden_runs(ei, et, modulus=4), et, seg, it, ii), ei)
 
 
-def test_clumps_are_runs_of_close_receipts():
+def test_deliveries_are_runs_of_close_receipts():
     t = np.array([0, 10, 20, 1_000, 1_005, 5_000])
-    assert clumps(t, 50) == [(0, 2), (3, 4)]
-    assert clumps(t[:1], 50) == []
+    assert deliveries(t, 50) == [(0, 2), (3, 4)]
+    assert deliveries(t[:1], 50) == []
