@@ -368,3 +368,17 @@ def describe_mask(
         reasons=[],
         source="override",
     )
+
+
+def object_box(rgb: np.ndarray, config: SegmentConfig | None = None) -> tuple[tuple[int, int, int, int] | None, str]:
+    """``(box, why)``: the box (pascal_voc, max exclusive) of the one object in an RGB picture
+    taken as the study takes hand-view photos (on a black curtain), for a model that takes the
+    object's square (``graspkit train --crop box``); ``None`` and the reasons where the mask is
+    empty or flagged (no curtain, two objects, the object cut off)."""
+    res = segment(np.ascontiguousarray(np.asarray(rgb)[..., ::-1]), config)
+    ys, xs = np.nonzero(res.mask)
+    if xs.size == 0:
+        return None, "no object found (nothing brighter than the background)"
+    if res.report.flagged:
+        return None, "; ".join(res.report.reasons)
+    return (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), ""

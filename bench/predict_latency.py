@@ -37,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from augment.segment import object_box  # noqa: E402
 from dataset.object_crop import CROPS, CropSpec  # noqa: E402
 from dataset.plackett_luce import top1_probabilities  # noqa: E402
 from dataset.taxonomy import DEFAULT_TAXONOMY  # noqa: E402
@@ -126,7 +127,7 @@ def measure(cfg: Config, frames: list[bytes], size: int, k: int, start: int, cro
     for j in range(k):
         jpeg = frames[(start + j) % len(frames)]
         c0, t0 = time.process_time(), time.perf_counter()
-        x = frame_input(jpeg, size, crop=crop)
+        x = frame_input(jpeg, size, crop=crop, find_box=object_box)
         t1 = time.perf_counter()
         top1_probabilities(cfg.run(x))
         t2, c2 = time.perf_counter(), time.process_time()
@@ -155,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     w, h = (int(v) for v in a.frame_size.lower().split("x"))
     crop = CropSpec(a.crop)
     frames = camera_frames(30, (w, h), curtain=crop.active)
-    calib = np.concatenate([frame_input(f, size, crop=crop) for f in frames[:16]])
+    calib = np.concatenate([frame_input(f, size, crop=crop, find_box=object_box) for f in frames[:16]])
     configs: list[Config] = []
     with tempfile.TemporaryDirectory() as tmp:
         for b in backbones:

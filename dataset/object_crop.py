@@ -4,9 +4,10 @@ Why crop at all: a hand-view photo shows one object, at whatever size the distan
 object give it, somewhere in the frame. A network trained on a dozen objects from scratch
 has to learn the shapes at every scale and place from those few; cut to a square around
 the object's box and scaled to the input size, every shape arrives at one scale in one
-place, and the network spends its few examples on the shape. On the default demo's seed 0
-this alone lifted held-out AO from 0.808 to 0.842 against a kind+orientation lookup of
-0.856 (docs/benchmarks.md, "Cropped to the object's box").
+place, and the network spends its few examples on the shape. What it costs is the object's
+size in the frame: on the default demo it lifted the mugs' side views and lowered the boxes
+and small parts, so single seeds moved by up to +-0.05 AO (docs/benchmarks.md, "Cropped to
+the object's box"; not the demo's default).
 
 Why a *square* with a margin, not the box itself: stretching the box to the square input
 would make a plate seen edge-on and a small part look alike; the square keeps the aspect

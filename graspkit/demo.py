@@ -258,14 +258,15 @@ def stage_dataset(ctx: DemoContext) -> StageResult:
 
 
 def train_config(ctx: DemoContext, out: Path, **over):
-    """The demo's image run (TrainConfig): deterministic, grey and standardised input, cut to
-    the object's square (``crop="box"``: the shape at one scale, docs/training.md)."""
+    """The demo's image run (TrainConfig): deterministic, grey and standardised input (the whole
+    picture: ``crop="box"`` moved single seeds by up to +-0.05 AO and the five seeds' mean by
+    +0.010, inside their spread, so it is not the default; docs/benchmarks.md)."""
     from dataset.trainer.train import TrainConfig
 
     cfg, sz = ctx.config, ctx.sizes
     kw = dict(data=str(ctx.state["dataset"]), out=str(out), backbone=sz.backbone, weights="none",
               epochs=sz.epochs, lr=sz.lr, schedule=sz.schedule, warmup_epochs=sz.warmup_epochs, batch_size=16,
-              weight_decay=1e-4, image_size=sz.image_size, colour="grey", standardize=True, crop="box", device=cfg.device,
+              weight_decay=1e-4, image_size=sz.image_size, colour="grey", standardize=True, device=cfg.device,
               workers=0, seed=cfg.seed, patience=0, progress=True, plots=True, deterministic=True)
     kw.update(over)
     return TrainConfig(**kw)
@@ -287,7 +288,7 @@ def stage_train(ctx: DemoContext) -> StageResult:
     ctx.state["history"] = hist
     cal = result.calibration or {}
     summary = {
-        "backbone": f"{sz.backbone}, {sz.image_size} px, grey and standardised input cut to the object's box",
+        "backbone": f"{sz.backbone}, {sz.image_size} px, grey and standardised input",
         "epochs": result.epochs_completed,
         "learning rate": f"{sz.lr:g}, {sz.schedule}" + (f" after {sz.warmup_epochs:g} warm-up epoch(s)"
                                                          if sz.schedule == "cosine" else ""),
@@ -395,7 +396,6 @@ def stage_paper_grid(ctx: DemoContext) -> StageResult:
     cfg, sz = ctx.config, ctx.sizes
     out = cfg.out / "paper_grid"
     base = train_config(ctx, out / "_base", optimizer="sgd", weight_decay=0.002, colour="rgb", standardize=False,
-                        crop="none",  # the paper's input: the whole augmented picture
                         image_size=sz.sweep_image_size, epochs=sz.sweep_epochs, max_steps_per_epoch=sz.sweep_steps,
                         batch_size=sz.sweep_batch, warmup_epochs=0.0, progress=False, plots=False)
     res = run_paper_grid(base, out, table1_l2=0.002, progress=_grid_progress)

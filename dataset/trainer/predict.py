@@ -44,6 +44,7 @@ def predict(
     batch_size: int = 32,
     threads: int | None = None,
     boxes=None,
+    find_box=None,
 ) -> list[dict]:
     """Per image: ``{"image", "probabilities": {grasp_id: p}, "ranking": [grasp ids],
     "ranking_names": [...], "scores": [...], "input": {...}}``.
@@ -51,9 +52,9 @@ def predict(
     ``run_dir``: a run folder or checkpoint, or a model file of ``graspkit export`` (ONNX,
     TorchScript). ``images``: paths to image files, encoded bytes, or RGB uint8 arrays (H, W, 3).
     ``boxes``: per image the object's box ``(x_min, y_min, x_max, y_max)`` or None, for a
-    model trained on box crops (``--crop box``); where none is given the object is found by
-    the segmenter (:func:`~dataset.trainer.predictor.find_object_box`). ``input`` says how
-    the picture was cut (:func:`~dataset.trainer.predictor.model_picture`).
+    model trained on box crops (``--crop box``); where none is given, ``find_box`` finds it
+    (``graspkit predict`` passes the segmenter, :func:`augment.segment.object_box`). ``input``
+    says how the picture was cut (:func:`~dataset.trainer.predictor.model_picture`).
     """
     from .predictor import model_picture, open_model
 
@@ -79,7 +80,7 @@ def predict(
             arrays.append(a)
     if boxes is not None and len(boxes) != len(arrays):
         raise ValueError(f"{len(boxes)} boxes for {len(arrays)} images: give one box (or None) per image")
-    cut = [model_picture(a, model.crop, None if boxes is None else boxes[i]) for i, a in enumerate(arrays)]
+    cut = [model_picture(a, model.crop, None if boxes is None else boxes[i], find_box) for i, a in enumerate(arrays)]
     scores = [model.log_worths(np.stack([preprocess(a, size) for a, _ in cut[s : s + batch_size]]))
               for s in range(0, len(arrays), batch_size)]
     S = np.concatenate(scores).astype(np.float64)

@@ -54,31 +54,18 @@ def open_model(path: str | Path, *, checkpoint: str = "best", device: str = "cpu
     return RunModel(path, checkpoint=checkpoint, device=device, threads=threads)
 
 
-def find_object_box(rgb: np.ndarray) -> tuple[tuple[int, int, int, int] | None, str]:
-    """``(box, why)``: the box (pascal_voc, max exclusive) of the one object in a picture taken
-    as the study takes hand-view photos (on a black curtain), found by the dataset builder's own
-    segmenter; ``None`` and the segmenter's reasons where it found none it trusts."""
-    from augment.segment import segment
-
-    res = segment(np.ascontiguousarray(np.asarray(rgb)[..., ::-1]))
-    ys, xs = np.nonzero(res.mask)
-    if xs.size == 0:
-        return None, "no object found (nothing brighter than the background)"
-    if res.report.flagged:
-        return None, "; ".join(res.report.reasons)
-    return (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), ""
-
-
-def model_picture(rgb: np.ndarray, crop: CropSpec, box=None) -> tuple[np.ndarray, dict]:
+def model_picture(rgb: np.ndarray, crop: CropSpec, box=None, find_box=None) -> tuple[np.ndarray, dict]:
     """The picture as a model with ``crop`` takes it, and what was done: ``{"crop": "none"}``,
-    ``{"crop": "box", "box": [...], "found": bool}`` or, where a box model gets no box and the
-    segmenter finds none, the whole picture with ``"why"`` (the model then sees the object at
-    another scale than in training, so its probabilities are less sure than they look)."""
+    ``{"crop": "box", "box": [...], "found": bool}`` or, where a box model gets no box and
+    ``find_box`` (``rgb -> (box or None, why)``, e.g. :func:`augment.segment.object_box`, which
+    the CLI and the live loop pass) finds none, the whole picture with ``"why"`` (the model
+    then sees the object at another scale than in training, so its probabilities are less sure
+    than they look)."""
     if not crop.active:
         return rgb, {"crop": "none"}
     found = box is None
     if found:
-        box, why = find_object_box(rgb)
+        box, why = find_box(rgb) if find_box is not None else (None, "no box was given and no box finder")
         if box is None:
             return rgb, {"crop": "whole picture", "box": None, "why": why}
     box = tuple(int(v) for v in box)
@@ -86,16 +73,16 @@ def model_picture(rgb: np.ndarray, crop: CropSpec, box=None) -> tuple[np.ndarray
 
 
 def frame_input_cut(image, image_size: int, what: str = "frame", crop: CropSpec | None = None,
-                    box=None) -> tuple[np.ndarray, dict]:
+                    box=None, find_box=None) -> tuple[np.ndarray, dict]:
     """A JPEG/PNG frame (bytes) or RGB uint8 array -> (the model's (1, 3, S, S) input, how it
     was cut: :func:`model_picture`), exactly as ``graspkit predict`` preprocesses a photo
-    (``crop``: the model's; ``box``: the object's, or found by :func:`find_object_box`)."""
+    (``crop``: the model's; ``box``: the object's, else ``find_box``'s)."""
     rgb = decode_image(bytes(image), what=what) if isinstance(image, (bytes, bytearray, memoryview)) else image
-    rgb, how = model_picture(np.asarray(rgb), crop or CropSpec(), box)
+    rgb, how = model_picture(np.asarray(rgb), crop or CropSpec(), box, find_box)
     return preprocess(rgb, image_size)[None], how
 
 
 def frame_input(image, image_size: int, what: str = "frame", crop: CropSpec | None = None,
-                box=None) -> np.ndarray:
+                box=None, find_box=None) -> np.ndarray:
     """The model's input alone (:func:`frame_input_cut`)."""
-    return frame_input_cut(image, image_size, what, crop, box)[0]
+    return frame_input_cut(image, image_size, what, crop, box, find_box)[0]

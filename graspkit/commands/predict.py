@@ -47,9 +47,11 @@ def run(args) -> int:
     if live_only:
         hint = " (the model's device is --compute)" if "--device" in live_only else ""
         raise CLIError(f"{', '.join(live_only)}: only with --live{hint}")
+    from augment.segment import object_box
     from dataset.trainer.predict import format_predictions, predict
 
-    res = predict(args.run, args.images, checkpoint=args.checkpoint, device=args.compute, threads=args.threads)
+    res = predict(args.run, args.images, checkpoint=args.checkpoint, device=args.compute, threads=args.threads,
+                  find_box=object_box)
     print(json.dumps(res, indent=2) if args.json else format_predictions(res))
     return 0
 

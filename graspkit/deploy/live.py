@@ -35,6 +35,7 @@ from acquisition import mcap_io as mio
 from acquisition.config import DevicesConfig, load_config
 from acquisition.devices.base import Device, DeviceError, Frame, FrameSource, host_now_ns
 from acquisition.factory import build_device
+from augment.segment import object_box
 from dataset.taxonomy import Taxonomy
 from dataset.trainer.predictor import frame_input_cut, open_model
 from dataset.trial_files import device_topic
@@ -293,7 +294,8 @@ def run_live(model_path: str | Path, cfg: LivePredictConfig, *, hooks: Sequence[
                         break
                     continue
                 stats.seen(f.host_ns, stale=False)
-                x, how = frame_input_cut(f.data, size, what=f"{cam_name} frame {f.seq}", crop=model.crop)
+                x, how = frame_input_cut(f.data, size, what=f"{cam_name} frame {f.seq}", crop=model.crop,
+                                         find_box=object_box)
                 if how.get("why"):  # a box model, and no object the segmenter trusts in this frame
                     stats.whole_frames += 1
                 t1 = host_now_ns()

@@ -10,10 +10,11 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
+from augment.segment import object_box
 from dataset.object_crop import CropSpec, apply_crop, border_level, crop_to_box, square_around
 from dataset.shard_reader import decode_image, preprocess
 from dataset.trainer.predict import format_predictions, load_checkpoint, predict
-from dataset.trainer.predictor import find_object_box, open_model
+from dataset.trainer.predictor import open_model
 from dataset.trainer.torch_data import ShardRankingDataset
 
 from .conftest import write_dataset
@@ -111,9 +112,9 @@ def test_a_box_run_stores_its_crop_and_predict_cuts_photos_the_same_way(crop_run
     assert ckpt["config"]["crop"] == "box" and ckpt["config"]["crop_margin"] == 1.1
     assert open_model(run).crop == CropSpec("box", 1.1)
     photo, rgb = _curtain_photo(tmp_path)
-    box, why = find_object_box(rgb)
+    box, why = object_box(rgb)
     assert why == "" and box == pytest.approx((100, 60, 220, 140), abs=2)
-    res = predict(run, [photo])[0]
+    res = predict(run, [photo], find_box=object_box)[0]
     assert res["input"]["crop"] == "box" and res["input"]["found"] is True
     # the same as cutting by hand and running the model
     model, _ = load_checkpoint(run)
@@ -132,8 +133,9 @@ def test_a_box_run_stores_its_crop_and_predict_cuts_photos_the_same_way(crop_run
 def test_no_object_found_uses_the_whole_picture_and_says_why(crop_run):
     run, _ = crop_run
     grey = np.full((120, 160, 3), 128, dtype=np.uint8)  # no curtain, no object
-    res = predict(run, [grey])[0]
+    res = predict(run, [grey], find_box=object_box)[0]
     assert res["input"]["crop"] == "whole picture" and res["input"]["box"] is None and res["input"]["why"]
+    assert predict(run, [grey])[0]["input"]["why"] == "no box was given and no box finder"
     assert "whole picture: the model expects the object's box" in format_predictions([res])
     assert sum(res["probabilities"].values()) == pytest.approx(1.0)
 
@@ -149,7 +151,7 @@ def test_an_exported_box_model_carries_its_crop(crop_run, tmp_path):
     assert any("cut to the square" in s for s in res.metadata["input"]["preprocessing"]["steps"])
     assert res.metadata["checks"]["max_abs_diff"] < 1e-4  # checked on the cropped test images
     photo, _ = _curtain_photo(tmp_path)
-    a, b = predict(run, [photo])[0], predict(res.path, [photo])[0]
+    a, b = predict(run, [photo], find_box=object_box)[0], predict(res.path, [photo], find_box=object_box)[0]
     assert a["input"] == b["input"] and b["scores"] == pytest.approx(a["scores"], abs=1e-4)
 
 
