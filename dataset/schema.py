@@ -37,6 +37,8 @@ SAMPLE_SCHEMA = pa.schema(
 )
 
 REQUIRED_COLUMNS = tuple(SAMPLE_SCHEMA.names)
+#: a sample's object box in its image (pixels, pascal_voc, max exclusive), in that order
+BOX_COLUMNS = ("bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max")
 
 
 def check_columns(names, where: str = "the dataset", required=REQUIRED_COLUMNS) -> None:

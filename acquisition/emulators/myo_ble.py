@@ -9,7 +9,10 @@ notifications/s (200 Hz samples), IMU as 20-byte packets at 50 Hz. Loss and burs
 drop notifications the way a congested BLE link does, and :meth:`disconnect_now` drops the link.
 
 :meth:`FakeMyoPeripheral.client` is a drop-in for ``bleak.BleakClient`` (pass it as the
-driver's ``client_factory``); :class:`FakeScanner` stands in for ``bleak.BleakScanner`` and
+driver's ``client_factory``). Its ``start_notify`` takes bleak's BlueZ arguments (bleak 2.1+,
+``bleak.args.bluez.BlueZNotifyArgs``: ``use_start_notify`` picks BlueZ's ``StartNotify`` over
+``AcquireNotify``, org.bluez.GattCharacteristic(5), BlueZ 5.79) and records them in
+``subscriptions``; it delivers in the link's order either way; :class:`FakeScanner` stands in for ``bleak.BleakScanner`` and
 returns real ``BLEDevice``/``AdvertisementData`` objects.
 
 EMG packet ``n`` carries samples ``2n`` and ``2n+1``; sample ``i`` of channel ``c`` is

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..object_crop import CropSpec, square_around
+from ..schema import BOX_COLUMNS
 from ..taxonomy import Taxonomy
 from .run_files import read_metrics, read_run_json
 
@@ -180,8 +181,8 @@ def _images_by_id(data: Path, split: str, ids: list[str], crop=None) -> dict[str
 
     want = set(ids)
     out: dict[str, np.ndarray] = {}
+    boxes = list(BOX_COLUMNS) if crop is not None and crop.active else []
     for shard in list_shards(data, split):
-        boxes = ["bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max"] if crop is not None and crop.active else []
         t = pq.read_table(shard, columns=["sample_id", "image", *boxes])
         t = t.filter(pc.is_in(t.column("sample_id"), value_set=pa.array(sorted(want))))
         for r in t.to_pylist():

@@ -35,11 +35,9 @@ import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from ..object_crop import CropSpec, apply_crop
+from ..schema import BOX_COLUMNS
 from ..shard_reader import SplitIndex, augment, decode_image, preprocess, scan_split
 from ..taxonomy import Taxonomy
-
-#: a sample's box in its image (pixels, max exclusive: DESIGN.md, "Dataset")
-BOX_COLUMNS = ("bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max")
 
 
 class ShardRankingDataset(IterableDataset):

@@ -12,6 +12,7 @@ import torch
 
 from augment.segment import object_box
 from dataset.object_crop import CropSpec, apply_crop, border_level, crop_to_box, square_around
+from dataset.schema import BOX_COLUMNS
 from dataset.shard_reader import decode_image, preprocess
 from dataset.trainer.predict import format_predictions, load_checkpoint, predict
 from dataset.trainer.predictor import open_model
@@ -62,7 +63,7 @@ def _with_boxes(root, box):
     """Rewrite every shard's box columns to ``box`` (the generator stores the whole picture)."""
     for f in sorted((root / "data").glob("*.parquet")):
         t = pq.read_table(f)
-        for name, v in zip(("bbox_x_min", "bbox_y_min", "bbox_x_max", "bbox_y_max"), box, strict=True):
+        for name, v in zip(BOX_COLUMNS, box, strict=True):
             t = t.set_column(t.schema.get_field_index(name), name,
                              pc.cast(pa.array(np.full(t.num_rows, v)), pa.int32()))
         pq.write_table(t, f, row_group_size=8)
